@@ -35,9 +35,12 @@ void main() {
     // The hardware's mip choice from the parameter's screen-space derivatives. They are taken
     // here, in uniform control flow, and passed explicitly: with implicit-LOD texture() the
     // optimiser may sink the sample past the branch below, leaving the derivatives undefined
-    // (seen on lavapipe as 2x2 blocks linked at level 0 along a quad's diagonal).
-    vec2 grad_x = dFdx(uv);
-    vec2 grad_y = dFdy(uv);
+    // (seen on lavapipe as 2x2 blocks linked at level 0 along a quad's diagonal). They come from
+    // the position's derivatives by the chain rule, not from dFdx(uv): where a 2x2 quad
+    // straddles two primitives the helper lanes' uv is NaN on lavapipe (see param.glsl), and a
+    // NaN LOD picked level 0 along every polygon edge and across every 1-2 pixel sliver.
+    vec2 grad_x = parameter_delta(dFdx(in_pos), q.corner[0].xyz, q.corner[1].xyz, q.corner[2].xyz, q.corner[3].xyz, n, uv);
+    vec2 grad_y = parameter_delta(dFdy(in_pos), q.corner[0].xyz, q.corner[1].xyz, q.corner[2].xyz, q.corner[3].xyz, n, uv);
     uint texel = textureGrad(id_texture, uv, grad_x, grad_y).r;
     vec3 centre_s = vec3(pc.shooter[1].w, pc.shooter[2].w, pc.shooter[3].w);
     // A back face occludes but receives nothing: written as 0 at the end, with no early return.

@@ -37,6 +37,19 @@ vec2 inverse_bilinear(vec3 p, vec3 c0, vec3 c1, vec3 c2, vec3 c3, vec3 n) {
     return vec2(u, v);
 }
 
+// The parameter's change for a displacement dp in the plane (normal n), by the chain rule:
+// dp = a dP/du + b dP/dv at uv, solved with cross products against n. Screen-space parameter
+// gradients come from this and the (always well-defined) position gradients: lanes of a 2x2
+// quad that lie outside the primitive may read the polygon buffer as zeros (lavapipe masks
+// their loads), so inverse_bilinear() there is NaN and dFdx(uv) with it.
+vec2 parameter_delta(vec3 dp, vec3 c0, vec3 c1, vec3 c2, vec3 c3, vec3 n, vec2 uv) {
+    vec3 pu = mix(c1 - c0, c2 - c3, uv.y);
+    vec3 pv = mix(c3 - c0, c2 - c1, uv.x);
+    float det = dot(cross(pu, pv), n);
+    det = abs(det) < 1e-30 ? 1e-30 : det;
+    return vec2(dot(cross(dp, pv), n), dot(cross(pu, dp), n)) / det;
+}
+
 // P(u, v).
 vec3 bilinear(vec3 c0, vec3 c1, vec3 c2, vec3 c3, vec2 uv) {
     return mix(mix(c0, c1, uv.x), mix(c3, c2, uv.x), uv.y);

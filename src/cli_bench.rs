@@ -6,6 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use miprad::bench::{self, BenchSettings};
+use miprad::radiosity::solver::SolveSettings;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -41,7 +42,9 @@ pub(crate) struct BenchArgs {
 }
 
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
+    // The bench's configurations share the default hierarchy settings, hence one cut.
     let scene = load(&args.scene)?;
+    let scene = miprad::run::mesh(&scene, &SolveSettings::for_scene(&scene));
     std::fs::create_dir_all(&args.out)?;
     check_writable(&args.out.join("results.csv"))?;
     let cache = args.cache.clone().unwrap_or_else(|| args.out.clone());

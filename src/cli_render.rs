@@ -2,7 +2,7 @@
 //! optionally every K shots as the solution converges. `miprad view`: the same image in a
 //! window, updated after every shot, with an orbit camera (see [`view`]).
 
-use crate::{check_writable, load, progress_bar, shot_progress, SolveArgs};
+use crate::{check_writable, progress_bar, shot_progress, SolveArgs};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use glam::{DQuat, DVec3};
@@ -132,9 +132,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             args.image.exposure
         );
     }
-    let scene = load(&args.scene)?;
-    let settings = args.solve.settings(&scene);
-    settings.validate()?;
+    let (scene, settings) = args.solve.load(&args.scene)?;
     let gpu = miprad::run::open_gpu(&args.solve.device.desc())?;
     let rs = RenderSettings {
         width: args.image.width,
@@ -280,9 +278,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
             args.image.height
         );
     }
-    let scene = load(&args.scene)?;
-    let settings = args.solve.settings(&scene);
-    settings.validate()?;
+    let (scene, settings) = args.solve.load(&args.scene)?;
 
     // The display comes first: the Vulkan instance needs its surface extensions.
     let hint = "start an X server (for example `Xvfb :99 &`) and set DISPLAY=:99";

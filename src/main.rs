@@ -105,6 +105,9 @@ pub(crate) struct SolveArgs {
     /// Smallest shooter size in scene units (default: scene diagonal / 16).
     #[arg(long)]
     pub shooter_size: Option<f64>,
+    /// Cut quads longer than A times their width into near-square pieces (0: keep every polygon whole).
+    #[arg(long, default_value_t = 4.0)]
+    pub max_aspect: f64,
     /// Edge angles in the form factor: exact (atan2) or the paper's 2048-entry table.
     #[arg(long, value_enum, default_value = "exact")]
     pub acos: AcosArg,
@@ -152,7 +155,17 @@ impl SolveArgs {
         if let Some(p) = self.shooter_size {
             s.hierarchy.shooter_size = p;
         }
+        s.hierarchy.max_aspect = self.max_aspect;
         s
+    }
+
+    /// Loads the scene, builds and checks the settings, and cuts the scene's elongated quads
+    /// ([`miprad::run::mesh`]): what every solving command works on.
+    pub(crate) fn load(&self, path: &Path) -> Result<(Scene, SolveSettings)> {
+        let scene = load(path)?;
+        let settings = self.settings(&scene);
+        settings.validate()?;
+        Ok((miprad::run::mesh(&scene, &settings), settings))
     }
 }
 
@@ -202,9 +215,7 @@ fn solve_command(scene_path: &Path, args: &SolveArgs) -> Result<()> {
     if let Some(r) = &args.report {
         check_writable(r)?;
     }
-    let scene = load(scene_path)?;
-    let settings = args.settings(&scene);
-    settings.validate()?;
+    let (scene, settings) = args.load(scene_path)?;
     let gpu = miprad::run::open_gpu(&args.device.desc())?;
     let bar = progress_bar(settings.shots);
     let solved = miprad::run::solve(&gpu, &scene, &settings, shot_progress(&bar))?;
@@ -252,11 +263,15 @@ pub(crate) fn check_writable(path: &Path) -> Result<()> {
 fn info_command(scene_path: &Path, args: &DeviceArgs) -> Result<()> {
     let scene = load(scene_path)?;
     let settings = SolveSettings::for_scene(&scene);
+    let scene = miprad::run::mesh(&scene, &settings);
     let hierarchy = miprad::radiosity::hierarchy::Hierarchy::new(&scene, &settings.hierarchy)?;
     println!(
-        "{}: {} polygons in {} objects, {} emitters; {} nodes, {} leaves at patch size {:.4}",
+        "{}: {} polygons ({} in the file, {} of them cut at aspect > {}) in {} objects, {} emitters; {} nodes, {} leaves at patch size {:.4}",
         scene_path.display(),
         scene.polygons.len(),
+        scene.source_polygons,
+        scene.split_polygons,
+        settings.hierarchy.max_aspect,
         scene.objects.len(),
         scene.polygons.iter().filter(|p| p.is_emitter()).count(),
         hierarchy.node_count(),

@@ -18,6 +18,16 @@ pub struct Solved {
     pub validation: Vec<String>,
 }
 
+/// The scene the solver, the renderer and the reference work on: `scene` with its elongated
+/// quads cut into near-square pieces by the hierarchy settings' rule
+/// ([`Scene::split_elongated`]: aspect above `max_aspect`, pieces no shorter than
+/// `patch_size`). Every command applies it once, after loading, so solve, render, view and
+/// bench see the same polygons.
+pub fn mesh(scene: &Scene, settings: &SolveSettings) -> Scene {
+    let h = &settings.hierarchy;
+    scene.split_elongated(h.max_aspect, h.patch_size)
+}
+
 /// Creates the device (see [`GpuDesc`]).
 pub fn open_gpu(desc: &GpuDesc) -> Result<Gpu> {
     crate::vk::context::GpuShared::new(desc)

@@ -648,6 +648,21 @@ fn generated_scenes_have_the_papers_patch_counts() {
             leaves >= min_leaves && leaves <= 2 * min_leaves,
             "{name}: {leaves} leaves"
         );
+        // What is solved: the scene with its elongated quads cut (default --max-aspect 4).
+        let settings = miprad::radiosity::solver::SolveSettings::for_scene(&scene);
+        let cut = miprad::run::mesh(&scene, &settings);
+        let cut_leaves = default_leaves(&cut);
+        println!(
+            "{name} as solved: {} polygons ({} cut), {cut_leaves} leaves",
+            cut.polygons.len(),
+            cut.split_polygons
+        );
+        assert!(
+            cut_leaves >= min_leaves && cut_leaves <= 2 * min_leaves,
+            "{name} as solved: {cut_leaves} leaves"
+        );
+        let area = |s: &Scene| s.polygons.iter().map(|p| p.area).sum::<f64>();
+        assert!((area(&cut) / area(&scene) - 1.0).abs() < 1e-12);
 
         // Orientation: lights face down, floor up, shells inwards, furniture outwards.
         for (i, o) in scene.objects.iter().enumerate() {

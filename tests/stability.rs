@@ -712,64 +712,79 @@ fn wall_over_long_floor(l: f64) -> Scene {
     )
 }
 
-// Grazing receivers: the far floor is seen from the wall at ~1/L to its plane, as slivers in
-// the hemicube. Expected rho * C-14 (W = L, H = 1). Pixel counting gets it (measured below).
-// The analytic variants are held to the midpoint rule on the hierarchy's leaves (f64 twin),
-// 1 %: they match it, but that rule is itself off C-14 at L = 20, because the depth rule takes
-// a polygon's size as sqrt(area): the 20 x 1 floor gets depth 5, leaves of 0.625 x 0.031
-// (target 0.16), and the row along the contact edge is decided at x = 0.31, where F has fallen
-// far below its mean over [0, 0.625]: the midpoint rule is -6.7 % off, the GPU -6.8 %. At
-// L = 100 (depth 4, leaves 6.25 x 0.06) the rule is -88 % off and the GPU, which links coarser
-// nodes still, -99 %: only pixel counting is held there (see
-// `a_long_floor_seen_at_grazing_angles_matches_c14`).
+// Grazing receivers: the far floor is seen from the wall at ~1/L to its plane, as slivers of
+// 1-2 pixel rows in the hemicube. Expected rho * C-14 (W = L, H = 1), to 1 %: the floor is cut
+// into L unit pieces (`run::mesh`, aspect > 2), leaves 0.125 (patch size 0.16, the default
+// diag / 128 at L = 20), whose midpoint rule is -0.07 % off C-14. Two bugs made this -6.8 %
+// (L 20) and -99 % (L 100) before: whole L x 1 polygons get L:1 nodes, decided by centres far
+// from the contact edge (finding 4), and lavapipe's NaN parameter derivatives in 2x2 quads
+// that straddle two primitives picked mip level 0 on every 1-2 row sliver (finding 8).
+// Measured: hybrid-clamp -0.24 % (L 20), hemicube +1e-4.
 #[test]
-fn a_long_floor_seen_at_grazing_angles() {
+fn a_long_floor_seen_at_grazing_angles_matches_c14() {
     let gpu = gpu();
     for l in [20.0, 100.0] {
-        let scene = wall_over_long_floor(l);
+        let whole = wall_over_long_floor(l);
         let exact = 0.5 * closed_form::perpendicular_rectangles(1.0, l, 1.0);
-        let pixel = receiver_b(&gpu, &scene, &settings(&scene, Variant::Hemicube));
-        let s = settings(&scene, Variant::HybridClamp);
+        let mut s = settings(&whole, Variant::HybridClamp);
+        s.hierarchy.patch_size = 0.16;
+        let scene = miprad::run::mesh(&whole, &s);
+        assert_eq!(scene.polygons.len(), 1 + l as usize);
         let b = receiver_b(&gpu, &scene, &s);
+        let mut sp = s.clone();
+        sp.variant = Variant::Hemicube;
+        let pixel = receiver_b(&gpu, &scene, &sp);
         let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
-        let midpoint = leaf_midpoint_b(&scene, &h, 1, 0);
+        let (mut mid, mut area) = (0.0, 0.0);
+        for p in 1..scene.polygons.len() {
+            mid += leaf_midpoint_b(&scene, &h, p, 0) * scene.polygons[p].area;
+            area += scene.polygons[p].area;
+        }
+        mid /= area;
         eprintln!(
-            "| grazing floor L {l} (depth {}) | {exact:.7} | hybrid-clamp {b:.7} ({:+.2e}; leaf midpoint rule {:+.2e}), hemicube {pixel:.7} ({:+.2e}) | default | |",
+            "| grazing: unit wall over a {l} x 1 floor, cut into {l} pieces (depth {}) | {exact:.7} | hybrid-clamp {b:.7} ({:+.2e}; leaf midpoint rule {:+.2e}), hemicube {pixel:.7} ({:+.2e}) | default | |",
             h.depth(1),
             b / exact - 1.0,
-            midpoint / exact - 1.0,
+            mid / exact - 1.0,
             pixel / exact - 1.0
         );
+        assert!((b / exact - 1.0).abs() < 1e-2, "L {l}: {b} vs {exact}");
         assert!(
             (pixel / exact - 1.0).abs() < 1e-2,
             "L {l} hemicube: {pixel} vs {exact}"
         );
-        if l == 20.0 {
-            assert!(
-                (b / midpoint - 1.0).abs() < 1e-2,
-                "L {l}: {b} vs midpoint {midpoint}"
-            );
-        }
     }
     assert_clean(&gpu);
 }
 
-// The same floor held to C-14 itself. Nodes of an L x 1 polygon are L:1 (the quadtree halves
-// the parameter square), the depth comes from sqrt(area), not the longest side, and the
-// isotropic mip LOD picks a level by the node's long side, so the contact edge is decided by
-// centres far from it. With the depth taken from the longest side (patch size set by hand to
-// emulate it, depth 7): -1.0 % at L = 20 but still -99 % at L = 100, where the LOD links
-// 6.25-long nodes; splitting long polygons into near-square pieces would remove both.
+// The same floor kept whole (`--max-aspect 0`): the GPU now matches the midpoint rule on the
+// hierarchy's L:1 leaves (1 %), and that rule is what is off C-14: the 20 x 1 floor gets depth
+// 5 from sqrt(area), leaves 0.625 x 0.031, and the row along the contact edge is decided at
+// x = 0.31: -6.7 %. Splitting is what fixes it (above).
 #[test]
-#[ignore = "bug: long polygons get L:1 nodes and coarse links; -6.8 % (L 20), -99 % (L 100) off C-14 (docs/stability.md)"]
-fn a_long_floor_seen_at_grazing_angles_matches_c14() {
+fn a_long_floor_kept_whole_matches_its_own_midpoint_rule() {
     let gpu = gpu();
     for l in [20.0, 100.0] {
         let scene = wall_over_long_floor(l);
         let exact = 0.5 * closed_form::perpendicular_rectangles(1.0, l, 1.0);
-        let b = receiver_b(&gpu, &scene, &settings(&scene, Variant::HybridClamp));
-        assert!((b / exact - 1.0).abs() < 1e-2, "L {l}: {b} vs {exact}");
+        let mut s = settings(&scene, Variant::HybridClamp);
+        s.hierarchy.max_aspect = 0.0;
+        assert_eq!(miprad::run::mesh(&scene, &s).polygons.len(), 2);
+        let b = receiver_b(&gpu, &scene, &s);
+        let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+        let midpoint = leaf_midpoint_b(&scene, &h, 1, 0);
+        eprintln!(
+            "| grazing: unit wall over a {l} x 1 floor kept whole (depth {}) | {exact:.7} | hybrid-clamp {b:.7} ({:+.2e}; leaf midpoint rule {:+.2e}) | default | |",
+            h.depth(1),
+            b / exact - 1.0,
+            midpoint / exact - 1.0,
+        );
+        assert!(
+            (b / midpoint - 1.0).abs() < 1e-2,
+            "L {l}: {b} vs midpoint {midpoint}"
+        );
     }
+    assert_clean(&gpu);
 }
 
 /// A square of side `a` centred at `c`, in the plane z = c.z, facing +z (`up`) or -z.

@@ -41,6 +41,10 @@ pub struct HierarchySettings {
     /// Leave out what cannot change the result: polygons that neither reflect nor emit keep
     /// only their root. `false` (`--no-leave-out`) gives them the depth their size asks for.
     pub leave_out: bool,
+    /// Quads longer than this many times their width are cut into near-square pieces before
+    /// the hierarchies are built ([`Scene::split_elongated`], pieces no shorter than
+    /// `patch_size`); `0` (`--max-aspect 0`) keeps every polygon whole.
+    pub max_aspect: f64,
 }
 
 impl HierarchySettings {
@@ -55,6 +59,7 @@ impl HierarchySettings {
             shooter_size: d / 16.0,
             min_power_fraction: 1e-3,
             leave_out: true,
+            max_aspect: 4.0,
         }
     }
 
@@ -72,6 +77,15 @@ impl HierarchySettings {
                 format!(
                     "{} exceeds {MAX_LEVEL}, the deepest level the ID encoding holds exactly",
                     self.max_level
+                ),
+            ));
+        }
+        if !(self.max_aspect == 0.0 || (self.max_aspect >= 1.0 && self.max_aspect.is_finite())) {
+            return Err(Error::setting(
+                "max-aspect",
+                format!(
+                    "{} must be 0 (never split) or a finite value >= 1",
+                    self.max_aspect
                 ),
             ));
         }
@@ -747,6 +761,7 @@ mod tests {
             shooter_size: 0.0,
             min_power_fraction: 0.0,
             leave_out: true,
+            max_aspect: 0.0,
         }
     }
 
@@ -1003,6 +1018,7 @@ mod tests {
             shooter_size: 0.2,
             min_power_fraction: 0.0,
             leave_out: true,
+            max_aspect: 0.0,
         };
         let mut h = Hierarchy::new(&scene, &s).unwrap();
         assert_eq!(h.depth(0), 4);
@@ -1053,6 +1069,7 @@ mod tests {
             shooter_size: 0.2,
             min_power_fraction: 0.0,
             leave_out: true,
+            max_aspect: 0.0,
         };
         let mut h = Hierarchy::new(&scene, &s).unwrap();
         // The floor receives first, so the light's polygon stays clean.

@@ -12,7 +12,12 @@ use std::path::Path;
 #[derive(Clone, Debug, Serialize)]
 pub struct SceneStats {
     pub name: String,
+    /// Polygons solved: those of the scene file, elongated quads cut into pieces.
     pub polygons: usize,
+    /// Polygons before the cut ([`crate::scene::Scene::split_elongated`]).
+    pub source_polygons: usize,
+    /// How many of those were cut.
+    pub split_polygons: usize,
     pub nodes: usize,
     pub leaves: usize,
     /// Finest level of the shared ID texture.
@@ -86,6 +91,8 @@ impl Report {
             scene: SceneStats {
                 name: solver.scene.name.clone(),
                 polygons: h.polygon_count(),
+                source_polygons: solver.scene.source_polygons,
+                split_polygons: solver.scene.split_polygons,
                 nodes: h.node_count(),
                 leaves: h.leaf_count(),
                 texture_levels,
@@ -135,10 +142,12 @@ impl Report {
         let hier = t.decode + t.update + t.push_pull + t.select;
         let mut s = String::new();
         s += &format!(
-            "{} shots on {} ({} polygons, {} leaves), {} in {:.3} s\n",
+            "{} shots on {} ({} polygons, {} of {} cut; {} leaves), {} in {:.3} s\n",
             self.shots,
             self.device,
             self.scene.polygons,
+            self.scene.split_polygons,
+            self.scene.source_polygons,
             self.scene.leaves,
             self.settings.variant.name(),
             t.total

@@ -4,6 +4,7 @@
 //! reflectance in [0, 1) and non-negative emission per RGB channel.
 
 mod obj;
+pub mod split;
 
 use crate::error::Result;
 use glam::DVec3;
@@ -118,6 +119,10 @@ pub struct Scene {
     pub camera: Option<Camera>,
     /// Non-fatal findings (repaired faces, coplanar overlaps), one line each.
     pub warnings: Vec<String>,
+    /// Polygons as loaded or built, before [`Scene::split_elongated`].
+    pub source_polygons: usize,
+    /// How many of those [`Scene::split_elongated`] cut into pieces.
+    pub split_polygons: usize,
 }
 
 impl Scene {
@@ -130,6 +135,8 @@ impl Scene {
     pub fn from_polygons(name: &str, polygons: Vec<Polygon>, objects: Vec<String>) -> Scene {
         Scene {
             name: name.to_string(),
+            source_polygons: polygons.len(),
+            split_polygons: 0,
             polygons,
             objects,
             camera: None,

@@ -200,6 +200,8 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default(),
+        source_polygons: polygons.len(),
+        split_polygons: 0,
         polygons,
         objects,
         camera,
