@@ -603,23 +603,57 @@ fn receivers_in_contact_along_an_edge_match_c14() {
 }
 
 // Thin strips along the contact edge: a 1 x 0.01 emitter standing on a unit floor, and a
-// 1 x 0.01 floor strip at the foot of a unit emitter wall. Expected rho * C-14 to 2 %.
-// Measured (hybrid-clamp, defaults): -69 % and -97 %; pixel counting: +1.2 % and -82 %; with
-// LOD bias -16 (always the finest nodes): -84 % and -1.4 %. See docs/stability.md.
+// 1 x 0.01 floor strip at the foot of a unit emitter wall. Expected rho * C-14. Both strips are
+// cut into pieces a patch long (`run::mesh`); the receivers' leaves are then linked at their
+// own level and the GPU matches the midpoint rule on them (held to 1 %). That rule is what
+// limits the thin emitter: at the default patch size (1/128 of the scene, 0.011, more than
+// the emitter's height H) the floor's first leaf row is decided at its centre, where F has
+// already fallen: -2.8 %; at patch size H / 2, -0.7 % (held to 2 % of C-14). Measured
+// (hybrid-clamp): -2.9 % at the default, -0.8 % at H / 2, and the floor strip -1.9e-5. Before
+// findings 4 and 8 were fixed: -68 % and -97 %. Pixel counting (not held): -0.4 % and -82 %
+// (the strip at the wall's foot lies in the hemicube's horizon rows). Kept whole
+// (`--max-aspect 0`), the floor strip is +0.5 % (finding 8's fix alone) but the thin emitter
+// -55 %: shooting from its centre, the hemicube sees the floor beside the strip's far ends at
+// 0.6 degrees below its horizon, sub-pixel.
 #[test]
-#[ignore = "limitation: thin strips along a contact edge are off by -69 % and -97 % (docs/stability.md)"]
 fn thin_strips_along_a_contact_edge() {
     let gpu = gpu();
-    for (w, h) in [(1.0, 0.01), (0.01, 1.0)] {
+    for (w, h, patch) in [
+        (0.01, 1.0, None),
+        (1.0, 0.01, None),
+        (1.0, 0.01, Some(0.005)),
+    ] {
         let exact = 0.5 * closed_form::perpendicular_rectangles(1.0, w, h);
-        let scene = wall_on_floor(w, h, 0.5);
-        let b = receiver_b(&gpu, &scene, &settings(&scene, Variant::HybridClamp));
+        let whole = wall_on_floor(w, h, 0.5);
+        let mut s = settings(&whole, Variant::HybridClamp);
+        if let Some(p) = patch {
+            s.hierarchy.patch_size = p;
+        }
+        let scene = miprad::run::mesh(&whole, &s);
+        assert!(scene.polygons.len() > 2, "the strip is cut");
+        let b = receiver_b(&gpu, &scene, &s);
+        let mut sp = s.clone();
+        sp.variant = Variant::Hemicube;
+        let pixel = receiver_b(&gpu, &scene, &sp);
+        let hier = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+        let mid = object_midpoint_b(&scene, &hier, 1, &whole.polygons[0].corners);
         let rel = b / exact - 1.0;
         eprintln!(
-            "| contact edge C-14 W {w} H {h} | {exact:.7} | {b:.7} ({rel:+.2e}) | default | |"
+            "| thin strip, C-14 W {w} H {h}, patch {:.4} ({} polygons) | {exact:.7} | {b:.7} ({rel:+.2e}; leaf midpoint rule {:+.2e}), hemicube {:+.2e} | default | |",
+            s.hierarchy.patch_size,
+            scene.polygons.len(),
+            mid / exact - 1.0,
+            pixel / exact - 1.0
         );
-        assert!(rel.abs() < 2e-2, "W {w} H {h}: {b} vs {exact}");
+        assert!(
+            (b / mid - 1.0).abs() < 1e-2,
+            "W {w} H {h}: {b} vs midpoint {mid}"
+        );
+        if patch.is_some() || w < h {
+            assert!(rel.abs() < 2e-2, "W {w} H {h}: {b} vs {exact}");
+        }
     }
+    assert_clean(&gpu);
 }
 
 // A receiver wall that crosses the shooter's horizon: the emitter is the floor z = 0, the
@@ -680,12 +714,28 @@ fn a_receiver_crossing_the_shooters_horizon_receives_only_above_it() {
 /// variants converge to when every leaf is linked at its own level (the midpoint rule on the
 /// hierarchy's leaves), computed with the f64 twin.
 fn leaf_midpoint_b(scene: &Scene, h: &Hierarchy, p: usize, shooter: usize) -> f64 {
+    leaf_midpoint_b_to(scene, h, p, &scene.polygons[shooter].corners)
+}
+
+/// [`leaf_midpoint_b`] of every polygon of `object`, area-weighted, towards the emitter with
+/// corners `sc` (point factors add up over an emitter's pieces, so a cut emitter is one).
+fn object_midpoint_b(scene: &Scene, h: &Hierarchy, object: usize, sc: &[DVec3; 4]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (p, poly) in scene.polygons.iter().enumerate() {
+        if poly.object == object {
+            num += leaf_midpoint_b_to(scene, h, p, sc) * poly.area;
+            den += poly.area;
+        }
+    }
+    num / den
+}
+
+fn leaf_midpoint_b_to(scene: &Scene, h: &Hierarchy, p: usize, sc: &[DVec3; 4]) -> f64 {
     let poly = &scene.polygons[p];
-    let sc = scene.polygons[shooter].corners;
     let (mut num, mut den) = (0.0, 0.0);
     for (node, _) in h.leaves(p) {
         let a = h.area(p, node);
-        num += a * point_to_polygon(node.centre(poly), poly.normal, &sc).max(0.0);
+        num += a * point_to_polygon(node.centre(poly), poly.normal, sc).max(0.0);
         den += a;
     }
     poly.reflectance[0] * num / den
@@ -784,6 +834,87 @@ fn a_long_floor_kept_whole_matches_its_own_midpoint_rule() {
             "L {l}: {b} vs midpoint {midpoint}"
         );
     }
+    assert_clean(&gpu);
+}
+
+// The mip level the hardware picks follows the pixel's footprint, also on slivers one or two
+// pixel rows tall: the unit wall's shot over the 20 x 1 floor cut into unit pieces (depth 3,
+// the texture's 3 levels), every top-face pixel on a piece checked against the level computed
+// here from ray differentials: rho = the larger of the parameter's changes over one pixel in x
+// and y (central differences on the piece's plane, in texels), lod = log2(rho) + bias, level =
+// depth - clamp(ceil(lod + 0.5) - 1, 0, depth) (Vulkan's nearest-mip rule). Allowed: one level
+// (the device may approximate rho, within sqrt 2, and differences over a 2x2 quad are one-
+// sided). Before finding 8's fix the quads straddling two pieces had a NaN LOD and level 0:
+// every 1-2 row sliver was linked at its leaves (3 levels too fine).
+#[test]
+fn mip_levels_follow_the_pixel_footprint_on_slivers() {
+    let gpu = gpu();
+    let whole = wall_over_long_floor(20.0);
+    let mut s = settings(&whole, Variant::Analytic);
+    s.hierarchy.patch_size = 0.16;
+    let scene = miprad::run::mesh(&whole, &s);
+    let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+    let depth = h.depth(1);
+    assert_eq!((depth, h.max_depth()), (3, 3));
+    let mut hemicube = miprad::run::hemicube_for(&gpu, &scene, &h, &s).unwrap();
+    let res = 256u32;
+    let shot = root_shot(&scene, 0, res);
+    let rb = hemicube.render(&shot).unwrap();
+    // The top face: right = tangent, row 0 = +bitangent (n x t); the floor is z = 0.
+    let n = shot.normal;
+    let t = shot.tangent.normalize();
+    let b = n.cross(t);
+    let hit = |sx: f64, sy: f64| {
+        let dir = n + sx * t - sy * b;
+        shot.centre - shot.centre.z / dir.z * dir
+    };
+    let step = 2.0 / f64::from(res);
+    let texels = f64::from(1u32 << depth);
+    let (mut checked, mut exact, mut worst, mut slivers) = (0, 0, 0i32, 0);
+    for py in res / 2 + 1..res {
+        let sy = (f64::from(py) + 0.5) * step - 1.0;
+        let row_span = hit(0.0, sy - 0.5 * step).x - hit(0.0, sy + 0.5 * step).x;
+        for px in 0..res {
+            let sx = (f64::from(px) + 0.5) * step - 1.0;
+            let q = hit(sx, sy);
+            if !(q.x > 0.0 && q.x < 20.0 && q.y > 0.0 && q.y < 1.0) {
+                continue;
+            }
+            let piece = 1 + q.x.floor() as usize;
+            let frac = q.x - q.x.floor();
+            if frac < 1e-3 || frac > 1.0 - 1e-3 {
+                continue; // on a border between pieces: either may win the pixel
+            }
+            let p = rb.pixels[(py * 3 * res + px) as usize];
+            assert_eq!(p[0] as usize, piece + 1, "pixel ({px},{py}) sees {q:?}");
+            let dx = 0.5 * (hit(sx + step, sy) - hit(sx - step, sy));
+            let dy = 0.5 * (hit(sx, sy + step) - hit(sx, sy - step));
+            // The piece's parameter is (x - floor(x), y): the changes are the x, y components.
+            let rho = texels * dx.truncate().length().max(dy.truncate().length());
+            let lod = rho.log2() + f64::from(s.lod_bias);
+            let m = ((lod + 0.5).ceil() - 1.0).clamp(0.0, f64::from(depth));
+            let want = i32::from(depth) - m as i32;
+            let got = p[2] as i32;
+            worst = worst.max((got - want).abs());
+            exact += usize::from(got == want);
+            checked += 1;
+            if row_span > 0.3 {
+                slivers += 1;
+            }
+            assert!(
+                (got - want).abs() <= 1,
+                "pixel ({px},{py}) on piece {piece} at x {:.3}: level {got}, footprint asks {want} (rho {rho:.2})",
+                q.x
+            );
+        }
+    }
+    eprintln!(
+        "| mip level vs pixel footprint, 20 x 1 floor in unit pieces | within 1 level | {checked} pixels ({slivers} on rows spanning > 0.3 of a piece): {exact} exact, worst {worst} | 1 | |"
+    );
+    assert!(
+        checked > 1000 && slivers > 100,
+        "{checked} pixels, {slivers} on slivers"
+    );
     assert_clean(&gpu);
 }
 

@@ -36,7 +36,8 @@ pub fn pieces(poly: &Polygon, max_aspect: f64, min_length: f64) -> (usize, bool)
         (lv, lu, false)
     };
     let aspect = long / short;
-    if !(aspect > max_aspect) {
+    // NaN (a degenerate quad) is not cut either.
+    if aspect.is_nan() || aspect <= max_aspect {
         return (1, along_u);
     }
     let by_length = if min_length > 0.0 {
