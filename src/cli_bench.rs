@@ -37,6 +37,9 @@ pub(crate) struct BenchArgs {
     /// Stop a configuration at unshot power F of emitted (default 1e-3; quick 1e-2).
     #[arg(long)]
     pub until: Option<f64>,
+    /// Cut quads longer than A times their width before solving, as `solve` does (0: keep whole).
+    #[arg(long, default_value_t = 4.0)]
+    pub max_aspect: f64,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -44,7 +47,10 @@ pub(crate) struct BenchArgs {
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     // The bench's configurations share the default hierarchy settings, hence one cut.
     let scene = load(&args.scene)?;
-    let scene = miprad::run::mesh(&scene, &SolveSettings::for_scene(&scene));
+    let mut base = SolveSettings::for_scene(&scene);
+    base.hierarchy.max_aspect = args.max_aspect;
+    base.validate()?;
+    let scene = miprad::run::mesh(&scene, &base);
     std::fs::create_dir_all(&args.out)?;
     check_writable(&args.out.join("results.csv"))?;
     let cache = args.cache.clone().unwrap_or_else(|| args.out.clone());

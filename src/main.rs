@@ -114,6 +114,9 @@ pub(crate) struct SolveArgs {
     /// Accelerate convergence by overshooting (each shooter also sends its share of the ambient unshot radiosity).
     #[arg(long)]
     pub overshoot: bool,
+    /// Accelerate convergence by over-relaxation (shoot omega times the unshot radiosity, omega from the mean reflectance).
+    #[arg(long)]
+    pub relax: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -134,6 +137,7 @@ impl SolveArgs {
         s.until = self.until;
         s.floor_shader = self.floor_shader;
         s.overshoot = self.overshoot;
+        s.relax = self.relax;
         s.hierarchy.leave_out = !self.no_leave_out;
         s.variant = match self.ff {
             FfArg::Hemicube => Variant::Hemicube,

@@ -725,6 +725,7 @@ fn random_solve_args(rng: &mut Rng) -> Vec<String> {
         ("--max-level", &["0", "1", "4", "6", "8", "10", "12", "13"]),
         ("--patch-size", &["0.004", "0.01", "0.1", "1", "100", "1e9"]),
         ("--shooter-size", &["0", "0.001", "0.01", "0.1", "1", "1e9"]),
+        ("--max-aspect", &["0", "1", "1.5", "2", "4", "100"]),
     ];
     let mut tiny_patch = false;
     for (name, valid) in opts {
@@ -760,7 +761,7 @@ fn random_solve_args(rng: &mut Rng) -> Vec<String> {
 
 // 300 cases (seeds 0..300) of `miprad solve scenes/cornell/cornell.obj --shots N` with a
 // random subset of --until/--hemicube/--hemicube-min/--lod-bias/--max-level/--patch-size/
-// --shooter-size, each a valid value or garbage, run on two threads (~40 s on lavapipe). The
+// --shooter-size/--max-aspect, each a valid value or garbage, run on two threads (~40 s on lavapipe). The
 // contract of src/main.rs: exit 0, or exit 1 with exactly one `error:` line; never a panic.
 // Clap's own parse errors (a value that is not a number of the option's type) exit 2 instead
 // (checked separately: `cli_parse_errors_exit_1`); here they are accepted with the same

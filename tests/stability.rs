@@ -203,9 +203,17 @@ struct Stiff {
 /// rho * max s <= 1, asserted), unshot power never rises, exact and bookkept. At the end:
 /// every face's B lies within the bound that the measured `Fbar` and the remaining unshot
 /// radiosity imply (see below).
+/// Which acceleration a stiff solve uses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Accel {
+    Plain,
+    Overshoot,
+    Relax,
+}
+
 fn stiff_box(
     rho: f64,
-    overshoot: bool,
+    accel: Accel,
     depth: u8,
     res: u32,
     lod_bias: f32,
@@ -220,7 +228,8 @@ fn stiff_box(
     s.min_res = res;
     s.lod_bias = lod_bias;
     s.until = Some(1e-3);
-    s.overshoot = overshoot;
+    s.overshoot = accel == Accel::Overshoot;
+    s.relax = accel == Accel::Relax;
     let gpu = gpu();
     let mut solver = new_solver(&gpu, &scene, &s);
     let n = scene.polygons.len();
@@ -297,7 +306,7 @@ fn stiff_box(
             // Never while rho * s <= 1 (plain shooting): then the power that comes back is at
             // most the power sent.
             assert!(
-                overshoot || rho * ff > 1.0,
+                accel != Accel::Plain || rho * ff > 1.0,
                 "shot {}: unshot rose with rho * s = {}",
                 rec.index,
                 rho * ff
@@ -310,7 +319,7 @@ fn stiff_box(
         prev_fraction = rec.unshot_fraction;
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    if !overshoot && rho * ff_sum.1 <= 1.0 {
+    if accel == Accel::Plain && rho * ff_sum.1 <= 1.0 {
         assert_eq!(rises, 0, "rho {rho}: unshot power rose at {rises} shots");
     }
     solver.finish();
@@ -406,7 +415,7 @@ fn check_stiff(rho: f64, r: &Stiff, width: f64) {
 // along the contact edges fall between pixel centres and the row sums drop 0.45 %).
 #[test]
 fn stiff_box_rho_0_9() {
-    let r = stiff_box(0.9, false, 3, 32, -16.0, 2_000);
+    let r = stiff_box(0.9, Accel::Plain, 3, 32, -16.0, 2_000);
     print_stiff("plain, depth 3, R 32", 0.9, &r);
     check_stiff(0.9, &r, 3e-3);
     assert_eq!(r.rises, 0);
@@ -414,7 +423,7 @@ fn stiff_box_rho_0_9() {
 
 #[test]
 fn stiff_box_rho_0_99() {
-    let r = stiff_box(0.99, false, 3, 32, -16.0, 20_000);
+    let r = stiff_box(0.99, Accel::Plain, 3, 32, -16.0, 20_000);
     print_stiff("plain, depth 3, R 32", 0.99, &r);
     check_stiff(0.99, &r, 3e-3);
     assert_eq!(r.rises, 0);
@@ -424,7 +433,7 @@ fn stiff_box_rho_0_99() {
 // the worst face: the row sums' 1.3e-4 spread times 1 / (1 - rho).
 #[test]
 fn stiff_box_rho_0_99_default_lod_bias() {
-    let r = stiff_box(0.99, false, 3, 32, 0.5, 20_000);
+    let r = stiff_box(0.99, Accel::Plain, 3, 32, 0.5, 20_000);
     print_stiff("plain, depth 3, R 32, LOD bias 0.5", 0.99, &r);
     check_stiff(0.99, &r, 3e-2);
 }
@@ -435,7 +444,7 @@ fn stiff_box_rho_0_99_default_lod_bias() {
 // answer is still within the bound, which depends on the row sums, not on s.
 #[test]
 fn stiff_box_rho_0_999() {
-    let r = stiff_box(0.999, false, 3, 32, -16.0, 200_000);
+    let r = stiff_box(0.999, Accel::Plain, 3, 32, -16.0, 200_000);
     print_stiff("plain, depth 3, R 32", 0.999, &r);
     check_stiff(0.999, &r, 3e-3);
     assert!(r.rises > 0, "expected rises where rho * s > 1");
@@ -446,7 +455,7 @@ fn stiff_box_rho_0_999() {
 #[test]
 #[ignore = "benchmark: ~70 s on lavapipe"]
 fn stiff_box_rho_0_999_depth_4_monotone() {
-    let r = stiff_box(0.999, false, 4, 128, -16.0, 200_000);
+    let r = stiff_box(0.999, Accel::Plain, 4, 128, -16.0, 200_000);
     print_stiff("plain, depth 4, R 128", 0.999, &r);
     check_stiff(0.999, &r, 3e-3);
     assert_eq!(r.rises, 0);
@@ -458,29 +467,34 @@ fn stiff_box_rho_0_999_depth_4_monotone() {
 // per shot (unshot changes by received - sent, sent now including the overshoot) and the
 // bookkeeping identity, both checked at every shot by stiff_box. The answer must lie within
 // the same implied bound.
-fn overshoot_pair(rho: f64, max_shots: usize) -> (Stiff, Stiff) {
-    let plain = stiff_box(rho, false, 3, 32, -16.0, max_shots);
-    let over = stiff_box(rho, true, 3, 32, -16.0, max_shots);
+fn accelerated_pair(rho: f64, accel: Accel, max_shots: usize) -> (Stiff, Stiff) {
+    let plain = stiff_box(rho, Accel::Plain, 3, 32, -16.0, max_shots);
+    let fast = stiff_box(rho, accel, 3, 32, -16.0, max_shots);
+    let label = match accel {
+        Accel::Plain => "plain",
+        Accel::Overshoot => "overshoot",
+        Accel::Relax => "relax",
+    };
     print_stiff("plain, depth 3, R 32", rho, &plain);
-    print_stiff("overshoot, depth 3, R 32", rho, &over);
-    check_stiff(rho, &over, 3e-3);
+    print_stiff(&format!("{label}, depth 3, R 32"), rho, &fast);
+    check_stiff(rho, &fast, 3e-3);
     // Same answer: both lie within their implied bounds (asserted in stiff_box), so they
     // differ by at most the union of the two.
-    let width = plain.bound.1.max(over.bound.1) - plain.bound.0.min(over.bound.0);
-    for (a, b) in plain.means.iter().zip(&over.means) {
+    let width = plain.bound.1.max(fast.bound.1) - plain.bound.0.min(fast.bound.0);
+    for (a, b) in plain.means.iter().zip(&fast.means) {
         assert!((a / b - 1.0).abs() <= width + 1e-9, "rho {rho}: {a} vs {b}");
     }
-    (plain, over)
+    (plain, fast)
 }
 
 #[test]
 fn overshooting_keeps_conservation_and_the_answer_rho_0_9() {
-    overshoot_pair(0.9, 4_000);
+    accelerated_pair(0.9, Accel::Overshoot, 4_000);
 }
 
 #[test]
 fn overshooting_keeps_conservation_and_the_answer_rho_0_99() {
-    overshoot_pair(0.99, 40_000);
+    accelerated_pair(0.99, Accel::Overshoot, 40_000);
 }
 
 // The acceleration itself: fewer shots to unshot 1e-3 than plain shooting. The first version
@@ -492,11 +506,35 @@ fn overshooting_keeps_conservation_and_the_answer_rho_0_99() {
 #[test]
 fn overshooting_needs_fewer_shots() {
     for (rho, cap) in [(0.9, 4_000), (0.99, 40_000)] {
-        let (plain, over) = overshoot_pair(rho, cap);
+        let (plain, over) = accelerated_pair(rho, Accel::Overshoot, cap);
         assert!(
             over.shots < plain.shots,
             "rho {rho}: overshooting took {} shots, plain {}",
             over.shots,
+            plain.shots
+        );
+    }
+}
+
+// Over-relaxation (SolveSettings::relax): shooters with positive unshot radiosity send omega dB,
+// omega from the SOR optimum for the measured return fraction (here rho * s, about rho). The
+// invariants are overshooting's (conservation and bookkeeping at every shot, the answer within
+// the implied bound), and it must pay at every rho: a model of this box (6 faces, exact
+// closed-box form factors, greedy choice) predicts 88 / 424 / 2,459 shots against plain
+// shooting's 202 / 2,074 / 20,793 at rho 0.9 / 0.99 / 0.999. Held: at most half the shots at
+// 0.9 and a quarter at 0.99 and 0.999.
+#[test]
+fn relaxation_keeps_the_answer_in_far_fewer_shots() {
+    for (rho, cap, ratio) in [
+        (0.9, 4_000, 0.5),
+        (0.99, 40_000, 0.25),
+        (0.999, 200_000, 0.25),
+    ] {
+        let (plain, fast) = accelerated_pair(rho, Accel::Relax, cap);
+        assert!(
+            (fast.shots as f64) < ratio * plain.shots as f64,
+            "rho {rho}: relaxation took {} shots, plain {}",
+            fast.shots,
             plain.shots
         );
     }

@@ -31,6 +31,11 @@ pub struct SolveSettings {
     /// Overshooting (Feda and Purgathofer 1992): each shooter also shoots its share of the
     /// ambient unshot radiosity ahead of time, leaving itself a negative residual.
     pub overshoot: bool,
+    /// Over-relaxation (Gortler, Cohen and Slusallek 1994: progressive refinement is Southwell
+    /// iteration): a shooter with positive unshot radiosity sends `omega dB`, `omega` the SOR
+    /// optimum `2 / (1 + sqrt(1 - mu^2))` for the spectral radius `mu` estimated as the mean
+    /// fraction of a shot's power that comes back as unshot power, leaving `(1 - omega) dB`.
+    pub relax: bool,
 }
 
 impl SolveSettings {
@@ -54,6 +59,7 @@ impl SolveSettings {
             until: None,
             floor_shader: false,
             overshoot: false,
+            relax: false,
         }
     }
 
@@ -86,6 +92,12 @@ impl SolveSettings {
             if !(u.is_finite() && (0.0..1.0).contains(&u)) {
                 return Err(Error::setting("until", format!("{u} must be in [0, 1)")));
             }
+        }
+        if self.overshoot && self.relax {
+            return Err(Error::setting(
+                "relax",
+                "cannot be combined with --overshoot (both accelerate by shooting ahead)",
+            ));
         }
         if self.shots == Some(0) {
             return Err(Error::setting("shots", "must be at least 1"));
@@ -174,6 +186,10 @@ pub struct Solver<'s, H: Hemicube> {
     /// Area-weighted mean reflectance and total area, for the ambient estimate.
     mean_reflectance: Rgb,
     total_area: f64,
+    /// Per channel, power sent and power returned (sum of `|power| * r` over shots, `r` the
+    /// fraction of a shot that comes back as unshot power: `sum_links rho A_n F / A_shooter`),
+    /// for the relaxation's spectral-radius estimate.
+    sent_returned: [Rgb; 2],
     pub times: StageTimes,
     pub history: Vec<ShotRecord>,
     pub left_out: LeftOutCounts,
@@ -214,6 +230,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         Ok(Solver {
             mean_reflectance,
             total_area,
+            sent_returned: [[0.0; 3]; 2],
             scene,
             decoder,
             hierarchy,
@@ -246,6 +263,26 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     pub fn done(&self) -> bool {
         self.history.len() >= self.settings.shot_limit()
             || self.unshot_fraction() <= self.settings.until()
+    }
+
+    /// The over-relaxation factor per channel: `1 + SAFETY (omega_opt - 1)`, `omega_opt =
+    /// 2 / (1 + sqrt(1 - mu^2))` the SOR optimum for the spectral radius `mu`, estimated as
+    /// the power-weighted mean fraction of the shots so far that came back as unshot power
+    /// (`rho * s`: 0.999 in a closed box of rho 0.999, less in an open scene). Before the
+    /// first shot there is no estimate: 1. Above the optimum greedy over-relaxation slows
+    /// down sharply (a model of the stiff box at rho 0.999: 1,005 shots at the optimum,
+    /// 200,000+ at 1.02 times it), hence the margin; at most 1.95.
+    fn relaxation(&self) -> Rgb {
+        const SAFETY: f64 = 0.9;
+        let [sent, returned] = self.sent_returned;
+        std::array::from_fn(|k| {
+            if sent[k] <= 0.0 {
+                return 1.0;
+            }
+            let mu = (returned[k] / sent[k]).clamp(0.0, 1.0);
+            let opt = 2.0 / (1.0 + (1.0 - mu * mu).sqrt());
+            (1.0 + SAFETY * (opt - 1.0)).min(1.95)
+        })
     }
 
     /// The hemicube resolution for a shooter of `power`: R^2 grows with power so that every
@@ -352,6 +389,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 residual[k] = -extra;
             }
         }
+        if self.settings.relax {
+            let omega = self.relaxation();
+            for k in 0..3 {
+                if shooter.unshot[k] > 0.0 {
+                    let extra = (omega[k] - 1.0) * shooter.unshot[k];
+                    db[k] += extra;
+                    residual[k] = -extra;
+                }
+            }
+        }
+        let mut returned = [0.0; 3];
         for link in &self.links {
             let rho = self.scene.polygons[link.polygon].reflectance;
             if link.form_factor <= 0.0 {
@@ -362,8 +410,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 continue;
             }
             let f = link.form_factor;
+            let a = self.hierarchy.area(link.polygon, link.node);
+            for k in 0..3 {
+                returned[k] += rho[k] * a * f;
+            }
             let d = [rho[0] * db[0] * f, rho[1] * db[1] * f, rho[2] * db[2] * f];
             self.hierarchy.add_unpushed(link.polygon, link.node, d);
+        }
+        for k in 0..3 {
+            let sent = shooter.area * db[k].abs();
+            self.sent_returned[0][k] += sent;
+            self.sent_returned[1][k] += sent * returned[k] / shooter.area;
         }
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
