@@ -51,12 +51,15 @@ fn max_object_difference(
 fn culling_before_the_draw_changes_no_object_by_more_than_half_a_percent() {
     for name in ["cornell", "room"] {
         let path = format!("{}/scenes/{name}/{name}.obj", env!("CARGO_MANIFEST_DIR"));
-        let scene = Scene::load(std::path::Path::new(&path)).unwrap();
+        let loaded = Scene::load(std::path::Path::new(&path)).unwrap();
+        // As solve runs it: elongated quads cut.
+        let scene = miprad::run::mesh(&loaded, &SolveSettings::for_scene(&loaded));
         let (with, without) = solve_both(&scene, 24);
         let culled = &with.left_out[0];
         assert!(culled.count > 0, "{name}: nothing culled");
         assert!(without.left_out.is_empty());
         let d = max_object_difference(&with, &without);
+        eprintln!("{name}: objects differ by {d:.2e} at most");
         assert!(d < 5e-3, "{name}: objects differ by {d}");
     }
 }

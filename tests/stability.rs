@@ -516,6 +516,14 @@ fn overshooting_needs_fewer_shots() {
     }
 }
 
+// The figure for docs/stability.md at rho 0.999, where overshooting gains nothing here.
+#[test]
+#[ignore = "benchmark: ~35 s on lavapipe"]
+fn overshooting_at_rho_0_999() {
+    let (plain, over) = accelerated_pair(0.999, Accel::Overshoot, 200_000);
+    assert!(over.shots > 0 && plain.shots > 0);
+}
+
 // Over-relaxation (SolveSettings::relax): shooters with positive unshot radiosity send omega dB,
 // omega from the SOR optimum for the measured return fraction (here rho * s, about rho). The
 // invariants are overshooting's (conservation and bookkeeping at every shot, the answer within
@@ -538,6 +546,51 @@ fn relaxation_keeps_the_answer_in_far_fewer_shots() {
             plain.shots
         );
     }
+}
+
+// The ambient term (Cohen et al. 1988, `render --ambient`): early in a stiff solve most of the
+// answer is still unshot; `B + rho * ambient`, ambient = sum(A dB) / sum(A) / (1 - mean rho),
+// adds the interreflection that the unshot power will bring, which in a closed box of uniform
+// rho is exact for uniform dB. Expected: after 24 shots (four per face) at rho 0.99 the faces
+// show B far below E / (1 - rho) = 100, and with the ambient term within 1 % of it (the faces'
+// dB are not quite uniform: the greedy order leaves them within a few percent of each other).
+#[test]
+fn the_ambient_term_shows_a_stiff_box_near_its_answer_early() {
+    let rho = 0.99;
+    let scene = closed_box([1.0, 1.3, 0.8], rho, 1.0);
+    let mut s = settings(&scene, Variant::HybridClamp);
+    s.hierarchy.patch_size = 1.3 / 8.0 * 1.0001;
+    s.hierarchy.shooter_size = 10.0;
+    s.max_res = 32;
+    s.min_res = 32;
+    s.lod_bias = -16.0;
+    s.shots = Some(24);
+    let gpu = gpu();
+    let mut solver = new_solver(&gpu, &scene, &s);
+    solver.run(|_| {}).unwrap();
+    solver.finish();
+    let h = &solver.hierarchy;
+    let ambient = miprad::render::ambient_term(&scene, h);
+    let exact = 1.0 / (1.0 - rho);
+    let (mut without, mut with) = (0.0f64, 0.0f64);
+    for p in 0..scene.polygons.len() {
+        let b = h.radiosity(p, NodeId::ROOT)[0];
+        let shown = b + rho * ambient[0];
+        assert!(shown.is_finite());
+        without = without.max((b / exact - 1.0).abs());
+        with = with.max((shown / exact - 1.0).abs());
+    }
+    eprintln!(
+        "| ambient term, stiff box rho {rho} after 24 shots | B = {exact:.0} | worst face B {:.1} % off; B + rho * ambient {:+.2e} | 24 | |",
+        -100.0 * without,
+        with
+    );
+    assert!(
+        without > 0.5,
+        "the test needs most of the answer unshot: {without}"
+    );
+    assert!(with < 1e-2, "with the ambient term: {with}");
+    assert_clean(&gpu);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -920,7 +973,7 @@ fn mip_levels_follow_the_pixel_footprint_on_slivers() {
             }
             let piece = 1 + q.x.floor() as usize;
             let frac = q.x - q.x.floor();
-            if frac < 1e-3 || frac > 1.0 - 1e-3 {
+            if !(1e-3..=1.0 - 1e-3).contains(&frac) {
                 continue; // on a border between pieces: either may win the pixel
             }
             let p = rb.pixels[(py * 3 * res + px) as usize];

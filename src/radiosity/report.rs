@@ -56,6 +56,8 @@ pub struct Report {
     pub settings: SolveSettings,
     pub shots: usize,
     pub unshot_fraction: f64,
+    /// With `--relax`: the over-relaxation factor the next shot would use, per channel.
+    pub relax_omega: Option<Rgb>,
     pub power: Power,
     pub timing_s: StageTimes,
     /// `timing_s` divided by the number of shots.
@@ -100,6 +102,7 @@ impl Report {
             settings: solver.settings.clone(),
             shots,
             unshot_fraction: solver.unshot_fraction(),
+            relax_omega: solver.settings.relax.then(|| solver.relaxation()),
             power: Power {
                 emitted: h.emitted_power(),
                 total: h.total_power_exact(),

@@ -272,7 +272,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// first shot there is no estimate: 1. Above the optimum greedy over-relaxation slows
     /// down sharply (a model of the stiff box at rho 0.999: 1,005 shots at the optimum,
     /// 200,000+ at 1.02 times it), hence the margin; at most 1.95.
-    fn relaxation(&self) -> Rgb {
+    pub fn relaxation(&self) -> Rgb {
         const SAFETY: f64 = 0.9;
         let [sent, returned] = self.sent_returned;
         std::array::from_fn(|k| {
