@@ -42,6 +42,9 @@ fn help_documents_the_commands() {
         "--lod-bias",
         "--max-level",
         "--acos",
+        "--max-aspect",
+        "--relax",
+        "--overshoot",
         "--report",
         "--validate",
     ] {
@@ -51,11 +54,14 @@ fn help_documents_the_commands() {
 
 #[test]
 fn failures_are_one_error_line_and_exit_one() {
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 7] = [
         (
             &["solve", "/nonexistent/scene.obj"],
             "/nonexistent/scene.obj",
         ),
+        (&["solve", &cornell(), "--max-aspect", "0.5"], "--max-aspect"),
+        (&["bench", &cornell(), "--max-aspect", "nan"], "--max-aspect"),
+        (&["solve", &cornell(), "--relax", "--overshoot"], "--relax"),
         (&["solve", &cornell(), "--hemicube", "7"], "--hemicube"),
         (&["solve", &cornell(), "--max-level", "13"], "--max-level"),
         (
