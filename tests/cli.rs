@@ -59,8 +59,14 @@ fn failures_are_one_error_line_and_exit_one() {
             &["solve", "/nonexistent/scene.obj"],
             "/nonexistent/scene.obj",
         ),
-        (&["solve", &cornell(), "--max-aspect", "0.5"], "--max-aspect"),
-        (&["bench", &cornell(), "--max-aspect", "nan"], "--max-aspect"),
+        (
+            &["solve", &cornell(), "--max-aspect", "0.5"],
+            "--max-aspect",
+        ),
+        (
+            &["bench", &cornell(), "--max-aspect", "nan"],
+            "--max-aspect",
+        ),
         (&["solve", &cornell(), "--relax", "--overshoot"], "--relax"),
         (&["solve", &cornell(), "--hemicube", "7"], "--hemicube"),
         (&["solve", &cornell(), "--max-level", "13"], "--max-level"),

@@ -530,7 +530,7 @@ fn overshooting_at_rho_0_999() {
 // the implied bound), and it must pay at every rho: a model of this box (6 faces, exact
 // closed-box form factors, greedy choice) predicts 88 / 424 / 2,459 shots against plain
 // shooting's 202 / 2,074 / 20,793 at rho 0.9 / 0.99 / 0.999. Held: at most half the shots at
-// 0.9 and a quarter at 0.99 and 0.999.
+// 0.9 and a quarter at 0.99 and 0.999. Measured: 88 / 423 / 2,457 against 202 / 2,073 / 20,787.
 #[test]
 fn relaxation_keeps_the_answer_in_far_fewer_shots() {
     for (rho, cap, ratio) in [
@@ -546,6 +546,12 @@ fn relaxation_keeps_the_answer_in_far_fewer_shots() {
             plain.shots
         );
     }
+    // Below a return fraction of 0.85 the scene is not stiff and relaxation stays off
+    // (omega 1): the same solve as plain shooting, shot for shot.
+    let plain = stiff_box(0.5, Accel::Plain, 3, 32, -16.0, 1_000);
+    let relaxed = stiff_box(0.5, Accel::Relax, 3, 32, -16.0, 1_000);
+    assert_eq!(plain.shots, relaxed.shots);
+    assert_eq!(plain.means, relaxed.means);
 }
 
 // The ambient term (Cohen et al. 1988, `render --ambient`): early in a stiff solve most of the

@@ -269,17 +269,25 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// 2 / (1 + sqrt(1 - mu^2))` the SOR optimum for the spectral radius `mu`, estimated as
     /// the power-weighted mean fraction of the shots so far that came back as unshot power
     /// (`rho * s`: 0.999 in a closed box of rho 0.999, less in an open scene). Before the
-    /// first shot there is no estimate: 1. Above the optimum greedy over-relaxation slows
+    /// first shot there is no estimate, and below a return fraction of 0.85 the scene is not
+    /// stiff: 1 in both cases. Above the optimum greedy over-relaxation slows
     /// down sharply (a model of the stiff box at rho 0.999: 1,005 shots at the optimum,
     /// 200,000+ at 1.02 times it), hence the margin; at most 1.95.
     pub fn relaxation(&self) -> Rgb {
         const SAFETY: f64 = 0.9;
+        // Below this return fraction the problem is not stiff: plain shooting converges in a
+        // few hundred shots, and greedy over-relaxation was measured to cost shots there (an
+        // open 20 m corridor lit by a strip: 672 against 458 at omega 1.11).
+        const STIFF: f64 = 0.85;
         let [sent, returned] = self.sent_returned;
         std::array::from_fn(|k| {
             if sent[k] <= 0.0 {
                 return 1.0;
             }
             let mu = (returned[k] / sent[k]).clamp(0.0, 1.0);
+            if mu < STIFF {
+                return 1.0;
+            }
             let opt = 2.0 / (1.0 + (1.0 - mu * mu).sqrt());
             (1.0 + SAFETY * (opt - 1.0)).min(1.95)
         })
