@@ -270,12 +270,13 @@ fn info_command(scene_path: &Path, args: &DeviceArgs) -> Result<()> {
     let scene = miprad::run::mesh(&scene, &settings);
     let hierarchy = miprad::radiosity::hierarchy::Hierarchy::new(&scene, &settings.hierarchy)?;
     println!(
-        "{}: {} polygons ({} in the file, {} of them cut at aspect > {}) in {} objects, {} emitters; {} nodes, {} leaves at patch size {:.4}",
+        "{}: {} polygons ({} in the file, {} of them cut at aspect > {}, {} T-junctions stitched) in {} objects, {} emitters; {} nodes, {} leaves at patch size {:.4}",
         scene_path.display(),
         scene.polygons.len(),
         scene.source_polygons,
         scene.split_polygons,
         settings.hierarchy.max_aspect,
+        scene.polygons.iter().map(|p| p.stitches.len()).sum::<usize>(),
         scene.objects.len(),
         scene.polygons.iter().filter(|p| p.is_emitter()).count(),
         hierarchy.node_count(),

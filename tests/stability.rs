@@ -1015,6 +1015,57 @@ fn mip_levels_follow_the_pixel_footprint_on_slivers() {
     assert_clean(&gpu);
 }
 
+// Cutting makes T-junctions: a 5 x 5 x 1 closed box, its four 5 x 1 walls cut into 5 pieces
+// each, the floor and ceiling whole, so the walls' cut points lie on the floor's and ceiling's
+// edges. A crack along such an edge would show in a hemicube as a pixel that sees nothing
+// (everything around the shooter is closed). Expected: no empty pixel anywhere in the face
+// viewports but the one row of each side face that lies on the shooter's plane (clipped),
+// for shots from the floor, the ceiling and two wall pieces at R 256.
+#[test]
+fn cut_walls_leave_no_cracks_at_t_junctions() {
+    let whole = closed_box([5.0, 5.0, 1.0], 0.5, 1.0);
+    let s = settings(&whole, Variant::Analytic);
+    let scene = miprad::run::mesh(&whole, &s);
+    assert_eq!((scene.polygons.len(), scene.split_polygons), (22, 4));
+    // The floor and the ceiling hold the walls' 4 x 4 cut points each; the pieces none.
+    let stitched: Vec<usize> = scene.polygons.iter().map(|p| p.stitches.len()).collect();
+    assert_eq!(
+        stitched.iter().filter(|&&n| n == 16).count(),
+        2,
+        "{stitched:?}"
+    );
+    assert_eq!(stitched.iter().sum::<usize>(), 32, "{stitched:?}");
+    let gpu = gpu();
+    let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+    let mut hemicube = miprad::run::hemicube_for(&gpu, &scene, &h, &s).unwrap();
+    let res = 256u32;
+    let (mut seen, mut empty_off_horizon) = (0usize, 0usize);
+    for shooter in [0, 1, 2, 9] {
+        let shot = root_shot(&scene, shooter, res);
+        let rb = hemicube.render(&shot).unwrap();
+        for face in 0..5 {
+            let (x0, y0, w, hgt) = miprad::radiosity::hemicube::viewport(face, res);
+            for y in y0..y0 + hgt {
+                let edge_row = face > 0 && (y == y0 || y == y0 + hgt - 1);
+                for x in x0..x0 + w {
+                    let p = rb.pixels[(y * 3 * res + x) as usize];
+                    if p[0] != 0.0 {
+                        seen += 1;
+                    } else if !edge_row {
+                        empty_off_horizon += 1;
+                    }
+                }
+            }
+        }
+    }
+    eprintln!(
+        "| closed 5 x 5 x 1 box, walls cut into 5 (T-junctions on the floor's edges) | no crack pixel | {seen} pixels seen, {empty_off_horizon} empty off the horizon rows | 4 | |"
+    );
+    assert!(seen > 4 * 2 * 256 * 256);
+    assert_eq!(empty_off_horizon, 0, "crack pixels at the T-junctions");
+    assert_clean(&gpu);
+}
+
 /// A square of side `a` centred at `c`, in the plane z = c.z, facing +z (`up`) or -z.
 fn square(c: [f64; 3], a: f64, up: bool, rho: f64, e: f64, object: usize) -> Polygon {
     let h = 0.5 * a;

@@ -195,7 +195,7 @@ pub struct Solver<'s, H: Hemicube> {
     pub left_out: LeftOutCounts,
     /// Distance below which a point counts as on a plane (as the hemicube's clip offset).
     plane_eps: f64,
-    /// Vertices of all polygons as the hemicube draws them (3 per triangle, 6 per quad).
+    /// Vertices of all polygons as the hemicube draws them (3 per triangle drawn).
     vertices_total: u64,
 }
 
@@ -476,11 +476,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 }
 
-/// Vertices the hemicube draws for polygon `p` (3 per triangle, 6 per quad).
+/// Vertices the hemicube draws for polygon `p` (3 per triangle of `Polygon::triangles`).
 fn vertex_count(scene: &Scene, p: usize) -> u64 {
-    if scene.polygons[p].sides == 3 {
-        3
-    } else {
-        6
-    }
+    3 * scene.polygons[p].triangle_count() as u64
 }

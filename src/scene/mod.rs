@@ -32,6 +32,10 @@ pub struct Polygon {
     pub emission: Rgb,
     /// Index into [`Scene::objects`].
     pub object: usize,
+    /// Corners of neighbouring pieces that lie inside this polygon's edges (T-junctions left by
+    /// [`Scene::split_elongated`]); the rasterised outline includes them, so the pieces and
+    /// this polygon meet without cracks. Empty for polygons as loaded.
+    pub stitches: Vec<DVec3>,
 }
 
 impl Polygon {
@@ -58,6 +62,59 @@ impl Polygon {
             reflectance,
             emission,
             object,
+            stitches: Vec::new(),
+        }
+    }
+
+    /// The boundary as rasterised: the corners counter-clockwise, with the stitches inserted
+    /// in order along the edges they lie on.
+    pub fn outline(&self) -> Vec<DVec3> {
+        let n = usize::from(self.sides);
+        let mut out = Vec::with_capacity(n + self.stitches.len());
+        for k in 0..n {
+            let (a, b) = (self.corners[k], self.corners[(k + 1) % n]);
+            out.push(a);
+            let e = b - a;
+            let len2 = e.length_squared();
+            let mut on: Vec<(f64, DVec3)> = self
+                .stitches
+                .iter()
+                .filter_map(|&p| {
+                    let t = (p - a).dot(e) / len2;
+                    let off = (p - a - t * e).length_squared();
+                    (t > 0.0 && t < 1.0 && off <= 1e-12 * len2).then_some((t, p))
+                })
+                .collect();
+            on.sort_by(|x, y| x.0.total_cmp(&y.0));
+            out.extend(on.into_iter().map(|(_, p)| p));
+        }
+        out
+    }
+
+    /// The triangles the rasteriser draws: two (a quad) or one (a triangle), or with stitches a
+    /// fan from the centre over [`Polygon::outline`].
+    pub fn triangles(&self) -> Vec<[DVec3; 3]> {
+        let c = self.corners;
+        if self.stitches.is_empty() {
+            return if self.sides == 3 {
+                vec![[c[0], c[1], c[2]]]
+            } else {
+                vec![[c[0], c[1], c[2]], [c[0], c[2], c[3]]]
+            };
+        }
+        let outline = self.outline();
+        let m = self.centre();
+        (0..outline.len())
+            .map(|i| [m, outline[i], outline[(i + 1) % outline.len()]])
+            .collect()
+    }
+
+    /// `triangles().len()` without building them.
+    pub fn triangle_count(&self) -> usize {
+        if self.stitches.is_empty() {
+            usize::from(self.sides) - 2
+        } else {
+            usize::from(self.sides) + self.stitches.len()
         }
     }
 

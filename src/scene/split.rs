@@ -11,6 +11,7 @@
 //! neighbour meets the cut points as T-junctions (a crack of at most f32 rounding).
 
 use super::{bilinear, Polygon, Scene};
+use glam::DVec3;
 
 /// Most pieces one polygon is cut into.
 pub const MAX_PIECES: usize = 4096;
@@ -84,6 +85,128 @@ pub fn cut(poly: &Polygon, k: usize, along_u: bool) -> Vec<Polygon> {
         .collect()
 }
 
+/// A parent's edge that a cut divided: its end points and the cut points strictly inside it.
+struct CutEdge {
+    a: DVec3,
+    b: DVec3,
+    points: Vec<DVec3>,
+}
+
+/// The two parent edges the cut crosses, with the pieces' own corners on them (the same f64
+/// values the pieces hold, so the stitched neighbour's vertices are bit-identical).
+fn cut_edges_of(parent: &Polygon, parts: &[Polygon], along_u: bool) -> [CutEdge; 2] {
+    let c = &parent.corners;
+    let inner = &parts[1..];
+    if along_u {
+        [
+            CutEdge {
+                a: c[0],
+                b: c[1],
+                points: inner.iter().map(|q| q.corners[0]).collect(),
+            },
+            CutEdge {
+                a: c[3],
+                b: c[2],
+                points: inner.iter().map(|q| q.corners[3]).collect(),
+            },
+        ]
+    } else {
+        [
+            CutEdge {
+                a: c[0],
+                b: c[3],
+                points: inner.iter().map(|q| q.corners[0]).collect(),
+            },
+            CutEdge {
+                a: c[1],
+                b: c[2],
+                points: inner.iter().map(|q| q.corners[1]).collect(),
+            },
+        ]
+    }
+}
+
+/// Adds to every polygon the cut points that lie strictly inside one of its edges, within
+/// `1e-9` of the scene's size: the T-junctions the cut left (an uncut floor beside a cut wall,
+/// or two parents cut into different numbers of pieces along a shared edge). Candidate pairs
+/// come from a uniform grid over the cut edges' bounding boxes.
+fn stitch(polygons: &mut [Polygon], cut_edges: &[CutEdge], size: f64) {
+    if cut_edges.is_empty() {
+        return;
+    }
+    let tol = 1e-9 * size.max(f64::MIN_POSITIVE);
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for e in cut_edges {
+        lo = lo.min(e.a.min(e.b));
+        hi = hi.max(e.a.max(e.b));
+    }
+    lo -= DVec3::splat(tol);
+    hi += DVec3::splat(tol);
+    const N: usize = 32;
+    let extent = (hi - lo).max(DVec3::splat(tol));
+    let cell = |p: DVec3| {
+        let q = ((p - lo) / extent * N as f64).floor();
+        [q.x, q.y, q.z].map(|v| (v.max(0.0) as usize).min(N - 1))
+    };
+    let mut grid: Vec<Vec<u32>> = vec![Vec::new(); N * N * N];
+    for (i, e) in cut_edges.iter().enumerate() {
+        let (c0, c1) = (cell(e.a.min(e.b) - tol), cell(e.a.max(e.b) + tol));
+        for x in c0[0]..=c1[0] {
+            for y in c0[1]..=c1[1] {
+                for z in c0[2]..=c1[2] {
+                    grid[(x * N + y) * N + z].push(i as u32);
+                }
+            }
+        }
+    }
+    let mut stamp = vec![usize::MAX; cut_edges.len()];
+    let mut visit = 0;
+    for q in polygons.iter_mut() {
+        let n = usize::from(q.sides);
+        let mut found = Vec::new();
+        for k in 0..n {
+            let (a, b) = (q.corners[k], q.corners[(k + 1) % n]);
+            let e = b - a;
+            let len2 = e.length_squared();
+            if len2 <= tol * tol {
+                continue;
+            }
+            let on_line = |p: DVec3| {
+                let t = (p - a).dot(e) / len2;
+                ((p - a - t * e).length_squared() <= tol * tol).then_some(t)
+            };
+            visit += 1;
+            let (c0, c1) = (cell(a.min(b) - tol), cell(a.max(b) + tol));
+            for x in c0[0]..=c1[0] {
+                for y in c0[1]..=c1[1] {
+                    for z in c0[2]..=c1[2] {
+                        for &i in &grid[(x * N + y) * N + z] {
+                            let i = i as usize;
+                            if stamp[i] == visit {
+                                continue;
+                            }
+                            stamp[i] = visit;
+                            let f = &cut_edges[i];
+                            if on_line(f.a).is_none() || on_line(f.b).is_none() {
+                                continue; // not collinear with this edge
+                            }
+                            let inside = tol / len2.sqrt();
+                            for &p in &f.points {
+                                if let Some(t) = on_line(p) {
+                                    if t > inside && t < 1.0 - inside && !found.contains(&p) {
+                                        found.push(p);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        q.stitches = found;
+    }
+}
+
 impl Scene {
     /// This scene with every quad of aspect above `max_aspect` cut into near-square pieces (see
     /// [`pieces`]); pieces replace their parent in place, so polygon order is kept. `0`
@@ -91,16 +214,20 @@ impl Scene {
     /// [`Scene::split_polygons`] counts the polygons cut.
     pub fn split_elongated(&self, max_aspect: f64, min_length: f64) -> Scene {
         let mut polygons = Vec::with_capacity(self.polygons.len());
+        let mut cut_edges = Vec::new();
         let mut cut_now = 0;
         for p in &self.polygons {
             match pieces(p, max_aspect, min_length) {
                 (1, _) => polygons.push(p.clone()),
                 (k, along_u) => {
                     cut_now += 1;
-                    polygons.extend(cut(p, k, along_u));
+                    let parts = cut(p, k, along_u);
+                    cut_edges.extend(cut_edges_of(p, &parts, along_u));
+                    polygons.extend(parts);
                 }
             }
         }
+        stitch(&mut polygons, &cut_edges, self.diagonal());
         Scene {
             polygons,
             split_polygons: self.split_polygons + cut_now,
@@ -198,6 +325,56 @@ mod tests {
             0,
         );
         assert_eq!(pieces(&sheared, 2.0, 0.0).0, 1);
+    }
+
+    #[test]
+    fn an_uncut_neighbour_is_stitched_at_the_cut_points() {
+        // A 5 x 5 floor and a 5 x 1 wall standing on its edge y = 0: the wall is cut into 5,
+        // its cut points (1..4, 0, 0) lie inside the floor's first edge.
+        let floor = rect(5.0, 5.0);
+        let wall = Polygon::new(
+            &[
+                DVec3::new(0.0, 0.0, 0.0),
+                DVec3::new(0.0, 0.0, 1.0),
+                DVec3::new(5.0, 0.0, 1.0),
+                DVec3::new(5.0, 0.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            1,
+        );
+        let scene =
+            Scene::from_polygons("t", vec![floor.clone(), wall], vec!["f".into(), "w".into()]);
+        let split = scene.split_elongated(2.0, 0.0);
+        assert_eq!(split.polygons.len(), 6);
+        let f = &split.polygons[0];
+        let mut xs: Vec<f64> = f.stitches.iter().map(|p| p.x).collect();
+        xs.sort_by(f64::total_cmp);
+        assert_eq!(xs, [1.0, 2.0, 3.0, 4.0]);
+        assert!(f.stitches.iter().all(|p| p.y == 0.0 && p.z == 0.0));
+        // The pieces' own corners, bit for bit: the rasteriser gets identical vertices.
+        for p in &f.stitches {
+            assert!(split.polygons[1..].iter().any(|w| w.corners.contains(p)));
+        }
+        assert!(split.polygons[1..].iter().all(|w| w.stitches.is_empty()));
+        // Outline: corner 0, the four stitches in order, then corners 1, 2, 3.
+        let o = f.outline();
+        assert_eq!(o.len(), 8);
+        assert_eq!(o[0], floor.corners[0]);
+        assert_eq!(o[5], floor.corners[1]);
+        assert!(o[1..5].windows(2).all(|w| w[0].x < w[1].x));
+        // The fan covers the floor once, counter-clockwise.
+        let tris = f.triangles();
+        assert_eq!((tris.len(), f.triangle_count()), (8, 8));
+        let mut area = 0.0;
+        for t in &tris {
+            let n = (t[1] - t[0]).cross(t[2] - t[0]);
+            assert!(n.dot(f.normal) > 0.0, "a triangle faces away");
+            area += 0.5 * n.length();
+        }
+        assert!((area / f.area - 1.0).abs() < 1e-12, "{area} vs {}", f.area);
+        // Without stitches the two-triangle split is kept.
+        assert_eq!((floor.triangles().len(), floor.triangle_count()), (2, 2));
     }
 
     #[test]

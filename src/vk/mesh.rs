@@ -72,16 +72,12 @@ impl Mesh {
         let mut vertices = Vec::with_capacity(scene.polygons.len() * 6);
         let mut poly_vertices = Vec::with_capacity(scene.polygons.len());
         for (i, p) in scene.polygons.iter().enumerate() {
-            let tris: &[[usize; 3]] = if p.sides == 3 {
-                &[[0, 1, 2]]
-            } else {
-                &[[0, 1, 2], [0, 2, 3]]
-            };
+            let tris = p.triangles();
             poly_vertices.push((vertices.len() as u32, 3 * tris.len() as u32));
-            for t in tris {
-                for &k in t {
+            for t in &tris {
+                for &v in t {
                     vertices.push(Vertex {
-                        pos: relative(p.corners[k], origin),
+                        pos: relative(v, origin),
                         poly: i as u32,
                     });
                 }
