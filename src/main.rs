@@ -237,6 +237,9 @@ fn solve_command(scene_path: &Path, args: &SolveArgs) -> Result<()> {
 
 /// The timing table, the power balance and the per-object radiosity of a solve.
 pub(crate) fn print_summary(report: &miprad::radiosity::report::Report) {
+    for w in report.solve_warnings() {
+        eprintln!("warning: {w}");
+    }
     print!("{}", report.timing_table());
     println!(
         "unshot fraction {:.5}; power emitted {:.4e}, total {:.4e} (per channel summed)",

@@ -134,3 +134,37 @@ fn solve_writes_a_complete_report_or_none() {
     assert!(!bad.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// A floor wound the wrong way (its front faces down, away from the lamp above it) receives
+// nothing: the solve succeeds but says why the result is dark. Expected: one warning naming
+// the cause; none for the Cornell box.
+#[test]
+fn a_scene_no_light_reaches_is_warned_about() {
+    let d = temp_dir("dark");
+    std::fs::write(
+        d.join("s.mtl"),
+        "newmtl lamp\nKd 0 0 0\nKe 1 1 1\nnewmtl grey\nKd 0.5 0.5 0.5\n",
+    )
+    .unwrap();
+    // Lamp at z = 1 facing down (clockwise seen from above); floor at z = 0 also facing down.
+    std::fs::write(
+        d.join("s.obj"),
+        "mtllib s.mtl\nv 0 0 1\nv 0 1 1\nv 1 1 1\nv 1 0 1\nv -1 -1 0\nv -1 2 0\nv 2 2 0\nv 2 -1 0\n\
+         o lamp\nusemtl lamp\nf 1 2 3 4\no floor\nusemtl grey\nf 5 6 7 8\n",
+    )
+    .unwrap();
+    let obj = d.join("s.obj");
+    let (code, _, err) = miprad(&["solve", obj.to_str().unwrap(), "--shots", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    assert!(
+        warnings[0].contains("no light reached any reflecting surface")
+            && warnings[0].contains("winding"),
+        "{err}"
+    );
+    let (code, _, err) = miprad(&["solve", &cornell(), "--shots", "2"]);
+    assert_eq!(code, 0);
+    assert!(!err.contains("no light reached"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -9,6 +9,22 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::Path;
 
+const NO_LIGHT: &str = "no light reached any reflecting surface";
+
+/// A warning when shots were taken, the scene has reflecting surfaces, and none of the light
+/// arrived (usually faces wound the wrong way: they are one-sided, front counter-clockwise).
+fn no_light_reached<H: Hemicube>(solver: &Solver<'_, H>) -> Option<String> {
+    let h = &solver.hierarchy;
+    let reflected: f64 = h.reflected_power().iter().sum();
+    let any_reflector = solver.scene.polygons.iter().any(|p| p.is_reflector());
+    (!solver.history.is_empty() && any_reflector && reflected == 0.0).then(|| {
+        format!(
+            "{NO_LIGHT} in {} shots: check the faces' winding (one-sided, front = counter-clockwise seen from the front)",
+            solver.history.len()
+        )
+    })
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct SceneStats {
     pub name: String,
@@ -122,9 +138,20 @@ impl Report {
                 })
                 .collect(),
             left_out: left_out(solver, texture_levels),
-            warnings: solver.scene.warnings.clone(),
+            warnings: solver
+                .scene
+                .warnings
+                .iter()
+                .cloned()
+                .chain(no_light_reached(solver))
+                .collect(),
             history: solver.history.clone(),
         }
+    }
+
+    /// The solve's own warnings, not the scene's (printed after the solve).
+    pub fn solve_warnings(&self) -> impl Iterator<Item = &String> {
+        self.warnings.iter().filter(|w| w.starts_with(NO_LIGHT))
     }
 
     /// Writes the report as JSON atomically: a temporary file beside `path`, then a rename.
