@@ -55,6 +55,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     check_writable(&args.out.join("results.csv"))?;
     let cache = args.cache.clone().unwrap_or_else(|| args.out.clone());
     let mut settings = BenchSettings::new(&scene, args.quick, args.out.clone(), cache);
+    settings.hierarchy = Some(base.hierarchy);
     if let Some(l) = args.reference_level {
         settings.reference.level = l;
     }

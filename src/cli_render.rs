@@ -84,6 +84,19 @@ pub(crate) struct ImageArgs {
     pub ambient: bool,
 }
 
+impl ImageArgs {
+    /// The renderer's settings (no ambient term: `--ambient` is applied per image).
+    fn render_settings(&self) -> RenderSettings {
+        RenderSettings {
+            width: self.width,
+            height: self.height,
+            camera: self.camera,
+            show_patches: self.show_patches,
+            ambient: None,
+        }
+    }
+}
+
 fn parse_camera(s: &str) -> std::result::Result<Camera, String> {
     let v: Vec<f64> = s
         .split(',')
@@ -134,13 +147,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     }
     let (scene, settings) = args.solve.load(&args.scene)?;
     let gpu = miprad::run::open_gpu(&args.solve.device.desc())?;
-    let rs = RenderSettings {
-        width: args.image.width,
-        height: args.image.height,
-        camera: args.image.camera,
-        show_patches: args.image.show_patches,
-        ambient: None,
-    };
+    let rs = args.image.render_settings();
     let bar = progress_bar(settings.shots);
     let mut progress = shot_progress(&bar);
 
@@ -305,13 +312,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     let hierarchy = Hierarchy::new(&scene, &settings.hierarchy)?;
     let levels = hierarchy.max_depth();
     let hemicube = miprad::run::hemicube_for(&gpu, &scene, &hierarchy, &settings)?;
-    let rs = RenderSettings {
-        width: args.image.width,
-        height: args.image.height,
-        camera: args.image.camera,
-        show_patches: args.image.show_patches,
-        ambient: None,
-    };
+    let rs = args.image.render_settings();
     let renderer = Renderer::new(&gpu, &scene, &hierarchy, &rs)?;
     let solver = Solver::new(&scene, hierarchy, hemicube, settings)?;
     let (lo, hi) = scene.bounds();

@@ -882,12 +882,7 @@ fn a_long_floor_seen_at_grazing_angles_matches_c14() {
         sp.variant = Variant::Hemicube;
         let pixel = receiver_b(&gpu, &scene, &sp);
         let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
-        let (mut mid, mut area) = (0.0, 0.0);
-        for p in 1..scene.polygons.len() {
-            mid += leaf_midpoint_b(&scene, &h, p, 0) * scene.polygons[p].area;
-            area += scene.polygons[p].area;
-        }
-        mid /= area;
+        let mid = object_midpoint_b(&scene, &h, 1, &scene.polygons[0].corners);
         eprintln!(
             "| grazing: unit wall over a {l} x 1 floor, cut into {l} pieces (depth {}) | {exact:.7} | hybrid-clamp {b:.7} ({:+.2e}; leaf midpoint rule {:+.2e}), hemicube {pixel:.7} ({:+.2e}) | default | |",
             h.depth(1),

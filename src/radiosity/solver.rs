@@ -407,6 +407,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 }
             }
         }
+        // Only relaxation needs the fraction of the shot that returns as unshot power.
+        let track_return = self.settings.relax;
         let mut returned = [0.0; 3];
         for link in &self.links {
             let rho = self.scene.polygons[link.polygon].reflectance;
@@ -418,17 +420,20 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 continue;
             }
             let f = link.form_factor;
-            let a = self.hierarchy.area(link.polygon, link.node);
-            for k in 0..3 {
-                returned[k] += rho[k] * a * f;
+            if track_return {
+                let a = self.hierarchy.area(link.polygon, link.node);
+                for k in 0..3 {
+                    returned[k] += rho[k] * a * f;
+                }
             }
             let d = [rho[0] * db[0] * f, rho[1] * db[1] * f, rho[2] * db[2] * f];
             self.hierarchy.add_unpushed(link.polygon, link.node, d);
         }
-        for k in 0..3 {
-            let sent = shooter.area * db[k].abs();
-            self.sent_returned[0][k] += sent;
-            self.sent_returned[1][k] += sent * returned[k] / shooter.area;
+        if track_return {
+            for k in 0..3 {
+                self.sent_returned[0][k] += shooter.area * db[k].abs();
+                self.sent_returned[1][k] += db[k].abs() * returned[k];
+            }
         }
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);

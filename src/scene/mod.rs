@@ -74,15 +74,14 @@ impl Polygon {
         for k in 0..n {
             let (a, b) = (self.corners[k], self.corners[(k + 1) % n]);
             out.push(a);
-            let e = b - a;
-            let len2 = e.length_squared();
+            let tol = 1e-6 * (b - a).length();
             let mut on: Vec<(f64, DVec3)> = self
                 .stitches
                 .iter()
                 .filter_map(|&p| {
-                    let t = (p - a).dot(e) / len2;
-                    let off = (p - a - t * e).length_squared();
-                    (t > 0.0 && t < 1.0 && off <= 1e-12 * len2).then_some((t, p))
+                    edge_parameter(a, b, p, tol)
+                        .filter(|&t| t > 0.0 && t < 1.0)
+                        .map(|t| (t, p))
                 })
                 .collect();
             on.sort_by(|x, y| x.0.total_cmp(&y.0));
@@ -137,6 +136,14 @@ impl Polygon {
     pub fn is_reflector(&self) -> bool {
         self.reflectance.iter().any(|&r| r > 0.0)
     }
+}
+
+/// Where `p` lies along the line through `a` and `b` (`0` at `a`, `1` at `b`), when it is
+/// within `tol` of that line; `None` otherwise, and for a degenerate segment (NaN fails both).
+pub fn edge_parameter(a: DVec3, b: DVec3, p: DVec3, tol: f64) -> Option<f64> {
+    let e = b - a;
+    let t = (p - a).dot(e) / e.length_squared();
+    ((p - a - t * e).length_squared() <= tol * tol).then_some(t)
 }
 
 /// `P(u, v)` for four corners in the order of [`Polygon::corners`].

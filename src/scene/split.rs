@@ -10,7 +10,7 @@
 //! per-object results keep their meaning. Shared edges between pieces are exact; an uncut
 //! neighbour meets the cut points as T-junctions (a crack of at most f32 rounding).
 
-use super::{bilinear, Polygon, Scene};
+use super::{bilinear, edge_parameter, Polygon, Scene};
 use glam::DVec3;
 
 /// Most pieces one polygon is cut into.
@@ -135,75 +135,91 @@ fn stitch(polygons: &mut [Polygon], cut_edges: &[CutEdge], size: f64) {
         return;
     }
     let tol = 1e-9 * size.max(f64::MIN_POSITIVE);
-    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for e in cut_edges {
-        lo = lo.min(e.a.min(e.b));
-        hi = hi.max(e.a.max(e.b));
-    }
-    lo -= DVec3::splat(tol);
-    hi += DVec3::splat(tol);
-    const N: usize = 32;
-    let extent = (hi - lo).max(DVec3::splat(tol));
-    let cell = |p: DVec3| {
-        let q = ((p - lo) / extent * N as f64).floor();
-        [q.x, q.y, q.z].map(|v| (v.max(0.0) as usize).min(N - 1))
-    };
-    let mut grid: Vec<Vec<u32>> = vec![Vec::new(); N * N * N];
-    for (i, e) in cut_edges.iter().enumerate() {
-        let (c0, c1) = (cell(e.a.min(e.b) - tol), cell(e.a.max(e.b) + tol));
-        for x in c0[0]..=c1[0] {
-            for y in c0[1]..=c1[1] {
-                for z in c0[2]..=c1[2] {
-                    grid[(x * N + y) * N + z].push(i as u32);
-                }
-            }
-        }
-    }
-    let mut stamp = vec![usize::MAX; cut_edges.len()];
-    let mut visit = 0;
+    let grid = EdgeGrid::new(cut_edges, tol);
+    let mut candidates = Vec::new();
     for q in polygons.iter_mut() {
         let n = usize::from(q.sides);
-        let mut found = Vec::new();
+        let mut found: Vec<DVec3> = Vec::new();
         for k in 0..n {
             let (a, b) = (q.corners[k], q.corners[(k + 1) % n]);
-            let e = b - a;
-            let len2 = e.length_squared();
-            if len2 <= tol * tol {
+            let len = (b - a).length();
+            if len <= tol {
                 continue;
             }
-            let on_line = |p: DVec3| {
-                let t = (p - a).dot(e) / len2;
-                ((p - a - t * e).length_squared() <= tol * tol).then_some(t)
-            };
-            visit += 1;
-            let (c0, c1) = (cell(a.min(b) - tol), cell(a.max(b) + tol));
-            for x in c0[0]..=c1[0] {
-                for y in c0[1]..=c1[1] {
-                    for z in c0[2]..=c1[2] {
-                        for &i in &grid[(x * N + y) * N + z] {
-                            let i = i as usize;
-                            if stamp[i] == visit {
-                                continue;
-                            }
-                            stamp[i] = visit;
-                            let f = &cut_edges[i];
-                            if on_line(f.a).is_none() || on_line(f.b).is_none() {
-                                continue; // not collinear with this edge
-                            }
-                            let inside = tol / len2.sqrt();
-                            for &p in &f.points {
-                                if let Some(t) = on_line(p) {
-                                    if t > inside && t < 1.0 - inside && !found.contains(&p) {
-                                        found.push(p);
-                                    }
-                                }
-                            }
-                        }
+            let inside = tol / len;
+            grid.near(a.min(b) - tol, a.max(b) + tol, &mut candidates);
+            for &i in &candidates {
+                let f = &cut_edges[i];
+                let collinear = edge_parameter(a, b, f.a, tol).is_some()
+                    && edge_parameter(a, b, f.b, tol).is_some();
+                if !collinear {
+                    continue;
+                }
+                for &p in &f.points {
+                    let strictly_inside = edge_parameter(a, b, p, tol)
+                        .is_some_and(|t| t > inside && t < 1.0 - inside);
+                    if strictly_inside && !found.contains(&p) {
+                        found.push(p);
                     }
                 }
             }
         }
         q.stitches = found;
+    }
+}
+
+/// A uniform 32^3 grid over the cut edges' bounding boxes (expanded by `tol`).
+struct EdgeGrid {
+    lo: DVec3,
+    extent: DVec3,
+    cells: Vec<Vec<u32>>,
+}
+
+impl EdgeGrid {
+    const N: usize = 32;
+
+    fn new(cut_edges: &[CutEdge], tol: f64) -> EdgeGrid {
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for e in cut_edges {
+            lo = lo.min(e.a.min(e.b));
+            hi = hi.max(e.a.max(e.b));
+        }
+        lo -= DVec3::splat(tol);
+        hi += DVec3::splat(tol);
+        let mut grid = EdgeGrid {
+            lo,
+            extent: (hi - lo).max(DVec3::splat(tol)),
+            cells: vec![Vec::new(); Self::N.pow(3)],
+        };
+        for (i, e) in cut_edges.iter().enumerate() {
+            for c in grid.cells_of(e.a.min(e.b) - tol, e.a.max(e.b) + tol) {
+                grid.cells[c].push(i as u32);
+            }
+        }
+        grid
+    }
+
+    /// The cells a box `[lo, hi]` touches.
+    fn cells_of(&self, lo: DVec3, hi: DVec3) -> impl Iterator<Item = usize> {
+        let n = Self::N;
+        let cell = |p: DVec3| {
+            let q = ((p - self.lo) / self.extent * n as f64).floor();
+            [q.x, q.y, q.z].map(|v| (v.max(0.0) as usize).min(n - 1))
+        };
+        let (c0, c1) = (cell(lo), cell(hi));
+        (c0[0]..=c1[0]).flat_map(move |x| {
+            (c0[1]..=c1[1]).flat_map(move |y| (c0[2]..=c1[2]).map(move |z| (x * n + y) * n + z))
+        })
+    }
+
+    /// The edges whose cells a box `[lo, hi]` touches, each once, into `out`.
+    fn near(&self, lo: DVec3, hi: DVec3, out: &mut Vec<usize>) {
+        out.clear();
+        for c in self.cells_of(lo, hi) {
+            out.extend(self.cells[c].iter().map(|&i| i as usize));
+        }
+        out.sort_unstable();
+        out.dedup();
     }
 }
 
