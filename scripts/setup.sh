@@ -4,9 +4,9 @@
 # compiler links against. Idempotent: does nothing when everything is present.
 set -euo pipefail
 # The viewer test runs the window under Xvfb and captures it with xwd (x11-apps); winit
-# loads the X client libraries at run time.
+# loads the X client libraries at run time; procps gives the test its `kill` (SIGTERM to Xvfb).
 packages=(mesa-vulkan-drivers libvulkan1 vulkan-validationlayers libshaderc-dev glslang-dev spirv-tools libstdc++-12-dev pkg-config
-    xvfb x11-apps xdotool libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0)
+    procps xvfb x11-apps xdotool libx11-6 libx11-xcb1 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed'; then
