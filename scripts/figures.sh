@@ -38,13 +38,12 @@ done
 python3 - "$OUT" <<'PY'
 import json, pathlib, sys
 out = pathlib.Path(sys.argv[1])
-print("| run | shots | polygons (cut) | leaves | total | per shot | raster | readback | decode | update | push-pull | raster total | draws culled | vertices not drawn | texture bytes saved |")
-print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+print("| run | shots | polygons (cut) | leaves | total | per shot | raster | readback | decode | update | push-pull | raster total | draws culled | vertices not drawn |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 for f in sorted(out.glob("*.json"), key=lambda p: p.stat().st_mtime):
     r = json.loads(f.read_text())
     p, t, sc = r["per_shot_s"], r["timing_s"], r["scene"]
-    culled = next((x for x in r["left_out"] if x["what"].startswith("polygon draws culled")), {})
-    tex = next((x for x in r["left_out"] if x["what"].startswith("ID texture levels")), {})
+    culled = next((x for x in r["left_out"] if x["kind"] == "culled_draws"), {})
     ms = lambda s: f"{s * 1e3:.2f} ms"
-    print(f"| {f.stem} | {r['shots']:,} | {sc['polygons']:,} ({sc['split_polygons']} of {sc['source_polygons']:,}) | {sc['leaves']:,} | {t['total']:.3f} s | {p['total'] * 1e3:.1f} ms | {ms(p['raster'])} | {ms(p['readback'])} | {ms(p['decode'])} | {ms(p['update'])} | {ms(p['push_pull'])} | {t['raster'] * 1e3:.1f} ms | {culled.get('count', 0):,} | {int(culled.get('saved') or 0):,} | {int(tex.get('saved') or 0):,} |")
+    print(f"| {f.stem} | {r['shots']:,} | {sc['polygons']:,} ({sc['split_polygons']} of {sc['source_polygons']:,}) | {sc['leaves']:,} | {t['total']:.3f} s | {p['total'] * 1e3:.1f} ms | {ms(p['raster'])} | {ms(p['readback'])} | {ms(p['decode'])} | {ms(p['update'])} | {ms(p['push_pull'])} | {t['raster'] * 1e3:.1f} ms | {culled.get('count', 0):,} | {int(culled.get('saved') or 0):,} |")
 PY

@@ -32,16 +32,16 @@
 //! `pareto.md` (the Pareto fronts in time and RMS error, plus the comparisons the paper's
 //! claims need) and `error_vs_time.svg` (log-log, one colour per variant, a panel per measure).
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::decode::Variant;
 use crate::radiosity::formfactor::AcosMode;
-use crate::radiosity::hemicube::{Hemicube, Shot};
 use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings};
 use crate::radiosity::node::NodeId;
-use crate::radiosity::report::write_atomic;
-use crate::radiosity::solver::{SolveSettings, Solver};
+use crate::output::write_atomic;
+use crate::radiosity::solver::SolveSettings;
 use crate::reference::{self, ErrorStats, Reference, ReferenceSettings, ReferenceStats};
 use crate::scene::{Rgb, Scene};
+use crate::session::Session;
 use crate::vk::Gpu;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -213,14 +213,14 @@ impl BenchSettings {
 
     fn validate(&self) -> Result<()> {
         if self.configs.is_empty() {
-            return Err(Error::setting("bench", "the sweep has no configurations"));
+            return Err(Error::setting(Setting::BenchSweep, "the sweep has no configurations"));
         }
         if self.checkpoints.is_empty()
             || self.checkpoints[0] == 0
             || self.checkpoints.windows(2).any(|w| w[0] >= w[1])
         {
             return Err(Error::setting(
-                "max-shots",
+                Setting::BenchMaxShots,
                 format!(
                     "checkpoints {:?} must be positive and strictly ascending",
                     self.checkpoints
@@ -229,7 +229,7 @@ impl BenchSettings {
         }
         if !(self.until.is_finite() && (0.0..1.0).contains(&self.until)) {
             return Err(Error::setting(
-                "until",
+                Setting::Until,
                 format!("{} must be in [0, 1)", self.until),
             ));
         }
@@ -447,39 +447,6 @@ pub fn lit_error(
     }
 }
 
-/// A shot from the strongest emitter's root at `res`, for the discarded warm-up render.
-fn warm_up_shot(scene: &Scene, res: u32) -> Option<Shot> {
-    let power = |e: &Rgb| e[0] + e[1] + e[2];
-    let (p, poly) = scene
-        .polygons
-        .iter()
-        .enumerate()
-        .filter(|(_, q)| q.is_emitter())
-        .max_by(|a, b| power(&a.1.emission).total_cmp(&power(&b.1.emission)))?;
-    let corners = NodeId::ROOT.corners(poly);
-    Some(Shot {
-        polygon: p,
-        node: NodeId::ROOT,
-        corners,
-        centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
-        normal: poly.normal,
-        tangent: poly.corners[1] - poly.corners[0],
-        res,
-        area: poly.area,
-    })
-}
-
-fn validation_error(gpu: &Gpu, during: &str) -> Result<()> {
-    let m = gpu.take_messages();
-    if gpu.validating() && !m.is_empty() {
-        return Err(Error::Vk {
-            call: "validation layer",
-            code: format!("{} message(s) during {during}, first: {}", m.len(), m[0]),
-        });
-    }
-    Ok(())
-}
-
 /// Solves one configuration, measuring the error at each of `checkpoints` (ascending shot
 /// counts; the last is the cap) and where the solve stops early (unshot at most `until`, or
 /// nothing left to shoot).
@@ -497,14 +464,11 @@ pub fn measure(
     settings.shots = Some(cap);
     settings.until = Some(until);
     settings.validate()?;
-    let hierarchy = Hierarchy::new(scene, &settings.hierarchy)?;
-    let mut hemicube = crate::run::hemicube_for(gpu, scene, &hierarchy, &settings)?;
+    let mut session = Session::new(gpu, scene, &settings)?;
     if warm_up {
-        if let Some(shot) = warm_up_shot(scene, settings.max_res) {
-            hemicube.render(&shot)?;
-        }
+        session.warm_up()?;
     }
-    let mut solver = Solver::new(scene, hierarchy, hemicube, settings)?;
+    let solver = &mut session.solver;
     let mut out: Vec<Checkpoint> = Vec::new();
     let mut next = 0;
     loop {
@@ -537,9 +501,10 @@ pub fn measure(
         }
     }
     solver.hierarchy.push_pull_all();
+    session.check_validation()?;
     Ok(Measured {
         checkpoints: out,
-        hierarchy: solver.hierarchy,
+        hierarchy: session.solver.hierarchy,
     })
 }
 
@@ -582,7 +547,6 @@ pub fn run(
             settings.until,
             settings.warm_up,
         )?;
-        validation_error(gpu, &c.label())?;
         checkpoints.extend(
             m.checkpoints
                 .into_iter()

@@ -20,9 +20,16 @@ pub enum Error {
         // Shown in the message itself, so not also chained as a source (printed once).
         source: std::io::Error,
     },
-    /// A setting out of its range.
-    #[error("invalid setting --{name}: {msg}")]
-    Setting { name: &'static str, msg: String },
+    /// A setting out of its range, or settings that contradict each other. `setting` names the
+    /// library's field; the command line maps it to its flag.
+    #[error("invalid setting {}: {msg}", setting.name())]
+    Setting { setting: Setting, msg: String },
+    /// Two inputs that must describe the same scene do not (a programming error of the caller).
+    #[error("mismatched inputs: {0}")]
+    Mismatch(String),
+    /// The validation layer reported messages during a run that asked for it.
+    #[error("validation layer: {count} message(s), first: {first}")]
+    Validation { count: usize, first: String },
     /// More polygons or nodes than the ID encoding holds exactly.
     #[error("ID encoding limit exceeded: {0}")]
     IdLimit(String),
@@ -49,6 +56,63 @@ pub enum Error {
     Output { path: PathBuf, msg: String },
 }
 
+/// The settings a [`Error::Setting`] can name: fields of the library's settings structs
+/// ([`crate::radiosity::solver::SolveSettings`], [`crate::radiosity::hierarchy::HierarchySettings`],
+/// [`crate::render::RenderSettings`], [`crate::reference::ReferenceSettings`], the bench's).
+/// Stable identifiers: [`Setting::name`] is the field's name, never a command-line flag.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Setting {
+    MaxRes,
+    MinRes,
+    LodBias,
+    Until,
+    Shots,
+    Acceleration,
+    PatchSize,
+    MaxLevel,
+    MaxAspect,
+    ShooterSize,
+    MinPowerFraction,
+    Camera,
+    ImageSize,
+    Ambient,
+    Exposure,
+    ReferenceLevel,
+    ReferenceRays,
+    ReferenceTolerance,
+    BenchSweep,
+    BenchMaxShots,
+}
+
+impl Setting {
+    /// The field's name in `snake_case`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Setting::MaxRes => "max_res",
+            Setting::MinRes => "min_res",
+            Setting::LodBias => "lod_bias",
+            Setting::Until => "until",
+            Setting::Shots => "shots",
+            Setting::Acceleration => "acceleration",
+            Setting::PatchSize => "patch_size",
+            Setting::MaxLevel => "max_level",
+            Setting::MaxAspect => "max_aspect",
+            Setting::ShooterSize => "shooter_size",
+            Setting::MinPowerFraction => "min_power_fraction",
+            Setting::Camera => "camera",
+            Setting::ImageSize => "image_size",
+            Setting::Ambient => "ambient",
+            Setting::Exposure => "exposure",
+            Setting::ReferenceLevel => "reference_level",
+            Setting::ReferenceRays => "reference_rays",
+            Setting::ReferenceTolerance => "reference_tolerance",
+            Setting::BenchSweep => "bench_sweep",
+            Setting::BenchMaxShots => "bench_max_shots",
+        }
+    }
+}
+
 /// The library's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
@@ -63,9 +127,9 @@ impl Error {
     }
 
     /// A setting error.
-    pub fn setting(name: &'static str, msg: impl Into<String>) -> Error {
+    pub fn setting(setting: Setting, msg: impl Into<String>) -> Error {
         Error::Setting {
-            name,
+            setting,
             msg: msg.into(),
         }
     }

@@ -12,11 +12,16 @@
 
 pub mod bench;
 pub mod error;
+pub mod output;
 pub mod radiosity;
 pub mod reference;
 pub mod render;
-pub mod run;
+pub mod session;
+/// Transitional alias while the tests move to [`session`].
+pub mod run {
+    pub use crate::session::*;
+}
 pub mod scene;
 pub mod vk;
 
-pub use error::{Error, Result};
+pub use error::{Error, Result, Setting};

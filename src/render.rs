@@ -16,16 +16,16 @@
 //! white keeps its ratio to the others (and a test can predict each byte); the light and
 //! anything brighter than `2^-EV` saturate to white.
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
-use crate::radiosity::report::write_atomic;
+use crate::output::write_atomic;
 use crate::scene::{Camera, Rgb, Scene};
 use crate::vk::view::{ViewTiming, VkView};
 use crate::vk::Gpu;
 use glam::{DMat4, DVec3, DVec4};
 use std::f64::consts::PI;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Largest atlas, in texels: 2^24 RGBA32F texels are 256 MiB. Deeper polygons get tiles of a
 /// coarser level (their pulled means) until the atlas fits; see [`Atlas::new`].
@@ -103,23 +103,23 @@ pub fn camera_frame(c: &Camera) -> Result<(DVec3, DVec3, DVec3)> {
     let finite =
         c.eye.is_finite() && c.target.is_finite() && c.up.is_finite() && c.fov_y_deg.is_finite();
     if !finite {
-        return Err(Error::setting("camera", format!("{c:?} is not finite")));
+        return Err(Error::setting(Setting::Camera, format!("{c:?} is not finite")));
     }
     if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {
         return Err(Error::setting(
-            "camera",
+            Setting::Camera,
             format!("field of view {} must be in (0, 180) degrees", c.fov_y_deg),
         ));
     }
     let forward = c.target - c.eye;
     if forward.length() <= 0.0 {
-        return Err(Error::setting("camera", "eye and target coincide"));
+        return Err(Error::setting(Setting::Camera, "eye and target coincide"));
     }
     let forward = forward.normalize();
     let right = forward.cross(c.up);
     if right.length() <= 1e-9 * c.up.length() || c.up.length() == 0.0 {
         return Err(Error::setting(
-            "camera",
+            Setting::Camera,
             "up is zero or parallel to the view direction",
         ));
     }
@@ -332,24 +332,21 @@ impl Renderer {
     ) -> Result<Renderer> {
         if s.width == 0 || s.height == 0 {
             return Err(Error::setting(
-                "width",
+                Setting::ImageSize,
                 format!("image {}x{} must be at least 1x1", s.width, s.height),
             ));
         }
         if hierarchy.polygon_count() != scene.polygons.len() {
-            return Err(Error::setting(
-                "scene",
-                format!(
+            return Err(Error::Mismatch(format!(
                     "the hierarchy has {} polygons, the scene {}",
                     hierarchy.polygon_count(),
                     scene.polygons.len()
-                ),
-            ));
+                )));
         }
         if let Some(a) = s.ambient {
             if !a.iter().all(|v| v.is_finite() && *v >= 0.0) {
                 return Err(Error::setting(
-                    "ambient",
+                    Setting::Ambient,
                     format!("{a:?} must be finite and >= 0"),
                 ));
             }
@@ -489,32 +486,11 @@ pub fn format_of(path: &Path) -> Result<Format> {
     }
 }
 
-/// Checks, before any work, that `path` names a known format in a writable directory and is
-/// not itself a directory. Creates and removes a probe file beside it.
+/// Checks, before any work, that `path` names a known image format and can be written
+/// ([`crate::output::check_writable`]).
 pub fn check_output_path(path: &Path) -> Result<()> {
     format_of(path)?;
-    let err = |msg: String| Error::Output {
-        path: path.to_path_buf(),
-        msg,
-    };
-    if path.is_dir() {
-        return Err(err("is a directory".into()));
-    }
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    if !dir.is_dir() {
-        return Err(err(format!("directory {} does not exist", dir.display())));
-    }
-    let probe: PathBuf = dir.join(format!(".miprad-probe-{}", std::process::id()));
-    std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&probe)
-        .map_err(|e| err(format!("cannot write to {}: {e}", dir.display())))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
+    crate::output::check_writable(path)
 }
 
 /// The sRGB transfer function (IEC 61966-2-1) of a linear value in [0, 1].
@@ -569,7 +545,7 @@ pub fn write_image(path: &Path, img: &Image, exposure_ev: f64) -> Result<()> {
         Format::Png => {
             if !exposure_ev.is_finite() {
                 return Err(Error::setting(
-                    "exposure",
+                    Setting::Exposure,
                     format!("{exposure_ev} must be finite"),
                 ));
             }

@@ -1,13 +1,12 @@
 //! Leaving out what a scene does not need changes no result: each scene solved with and without
-//! (`--no-leave-out`), validation on. The ID texture is pinned to the same size in both runs
-//! (`max_level` = the scene's deepest polygon): the texture's size alone moves lavapipe's mip
-//! choice across rounding boundaries for a few pixels (measured: up to 2.9 % on single hall
-//! columns at 10 vs 7 levels), which is not a leave-out effect.
+//! (`--no-leave-out`), validation on, with the default settings. Both runs get the same ID
+//! texture (its level count is the deepest polygon's by the depth rule either way: the texture's
+//! size alone moves lavapipe's mip choice across rounding boundaries for a few pixels).
 
 mod common;
 
 use common::*;
-use miprad::radiosity::hierarchy::Hierarchy;
+use miprad::radiosity::report::LeftOutKind;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
 
@@ -21,10 +20,10 @@ fn solve_both(
     let gpu = gpu();
     let mut s = SolveSettings::for_scene(scene);
     s.shots = Some(shots);
-    s.hierarchy.max_level = Hierarchy::new(scene, &s.hierarchy).unwrap().max_depth();
-    let with = miprad::run::solve(&gpu, scene, &s, |_| {}).unwrap().report;
+    let with = miprad::session::solve(&gpu, scene, &s, |_| {}).unwrap().report;
     s.hierarchy.leave_out = false;
-    let without = miprad::run::solve(&gpu, scene, &s, |_| {}).unwrap().report;
+    let without = miprad::session::solve(&gpu, scene, &s, |_| {}).unwrap().report;
+    assert_eq!(with.scene.texture_levels, without.scene.texture_levels);
     assert_clean(&gpu);
     (with, without)
 }
@@ -53,9 +52,9 @@ fn culling_before_the_draw_changes_no_object_by_more_than_half_a_percent() {
         let path = format!("{}/scenes/{name}/{name}.obj", env!("CARGO_MANIFEST_DIR"));
         let loaded = Scene::load(std::path::Path::new(&path)).unwrap();
         // As solve runs it: elongated quads cut.
-        let scene = miprad::run::mesh(&loaded, &SolveSettings::for_scene(&loaded));
+        let scene = miprad::session::mesh(&loaded, &SolveSettings::for_scene(&loaded));
         let (with, without) = solve_both(&scene, 24);
-        let culled = &with.left_out[0];
+        let culled = with.left_out(LeftOutKind::CulledDraws).unwrap();
         assert!(culled.count > 0, "{name}: nothing culled");
         assert!(without.left_out.is_empty());
         let d = max_object_difference(&with, &without);
@@ -74,11 +73,7 @@ fn a_convex_box_skips_the_occlusion_pass_with_the_same_result() {
     let mut scene = scene;
     scene.polygons[1].emission = [2.0; 3];
     let (with, without) = solve_both(&scene, 20);
-    let skipped = with
-        .left_out
-        .iter()
-        .find(|l| l.what.starts_with("partial-occlusion"))
-        .unwrap();
+    let skipped = with.left_out(LeftOutKind::OcclusionPasses).unwrap();
     assert_eq!(skipped.count, 20);
     let d = max_object_difference(&with, &without);
     assert!(with.history.iter().all(|h| h.decode.partial == 0));
@@ -94,17 +89,9 @@ fn black_receivers_take_no_updates_and_keep_only_their_root() {
     scene.polygons[1].emission = [2.0; 3];
     scene.polygons[0].reflectance = [0.0; 3];
     let (with, without) = solve_both(&scene, 10);
-    let updates = with
-        .left_out
-        .iter()
-        .find(|l| l.what.starts_with("updates"))
-        .unwrap();
+    let updates = with.left_out(LeftOutKind::BlackUpdates).unwrap();
     assert!(updates.count > 0);
-    let inert = with
-        .left_out
-        .iter()
-        .find(|l| l.what.starts_with("hierarchy"))
-        .unwrap();
+    let inert = with.left_out(LeftOutKind::InertHierarchy).unwrap();
     assert_eq!(inert.count, 1);
     assert!(inert.saved.unwrap() > 0.0);
     assert!(with.scene.nodes < without.scene.nodes);

@@ -3,7 +3,7 @@
 //! the paper's scenes have.
 
 use glam::DVec3;
-use miprad::scene::{Polygon, Scene};
+use miprad::scene::{Polygon, Scene, Warning, WarningKind};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -482,11 +482,11 @@ fn cornell_box_loads_with_objects_camera_and_orientation() {
     }
     assert_eq!(scene.warnings.len(), 1, "{:?}", scene.warnings);
     assert!(
-        scene.warnings[0].contains(&format!("cornell.obj:{left_line}:")),
+        scene.warnings[0].message.contains(&format!("cornell.obj:{left_line}:")),
         "{:?}",
         scene.warnings
     );
-    assert!(scene.warnings[0].contains("non-planar"));
+    assert!(scene.warnings[0].message.contains("non-planar"));
 
     let axis = |name: &str, n: DVec3| {
         for p in object(&scene, name) {
@@ -533,7 +533,7 @@ fn slightly_non_planar_quad_is_repaired_with_a_warning() {
     let scene = load_ok("repair", obj);
     assert_eq!(scene.polygons.len(), 1);
     assert_eq!(scene.warnings.len(), 1);
-    assert!(scene.warnings[0].contains("s.obj:7:") && scene.warnings[0].contains("non-planar"));
+    assert!(scene.warnings[0].message.contains("s.obj:7:") && scene.warnings[0].message.contains("non-planar"));
     let p = &scene.polygons[0];
     for c in &p.corners {
         assert!((*c - p.corners[0]).dot(p.normal).abs() < 1e-15);
@@ -552,7 +552,7 @@ fn non_convex_quad_is_split_with_a_warning() {
     let area: f64 = scene.polygons.iter().map(|p| p.area).sum();
     assert!((area - 1.0).abs() < 1e-12, "{area}");
     assert!(
-        scene.warnings[0].contains("s.obj:7:") && scene.warnings[0].contains("non-convex quad")
+        scene.warnings[0].message.contains("s.obj:7:") && scene.warnings[0].message.contains("non-convex quad")
     );
 }
 
@@ -575,10 +575,10 @@ fn ngons_are_fan_split_into_quads_and_a_triangle() {
     assert_eq!(sides, [4, 3, 4, 4, 4, 4, 3]);
     // The three n-gons lie on top of each other: only the overlap warnings, once per pair of
     // faces (lines 8, 15, 23), none for the pieces of one face.
-    let other: Vec<&String> = scene
+    let other: Vec<&Warning> = scene
         .warnings
         .iter()
-        .filter(|w| !w.contains("overlaps"))
+        .filter(|w| w.kind != WarningKind::CoplanarOverlap)
         .collect();
     assert!(other.is_empty(), "{other:?}");
     assert_eq!(scene.warnings.len(), 3, "{:?}", scene.warnings);
@@ -706,7 +706,8 @@ f 1 2 3 4\nf 5 6 7 8\nf 9 10 2 1\nf 4 3 2 1\n";
     let overlaps: Vec<&String> = scene
         .warnings
         .iter()
-        .filter(|w| w.contains("overlaps"))
+        .filter(|w| w.kind == WarningKind::CoplanarOverlap)
+        .map(|w| &w.message)
         .collect();
     assert_eq!(overlaps.len(), 1, "{:?}", scene.warnings);
     assert!(
@@ -720,7 +721,7 @@ f 1 2 3 4\nf 5 6 7 8\nf 9 10 2 1\nf 4 3 2 1\n";
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}/{name}.obj"));
         let s = load(&path).unwrap();
         assert!(
-            !s.warnings.iter().any(|w| w.contains("overlaps")),
+            !s.warnings.iter().any(|w| w.kind == WarningKind::CoplanarOverlap),
             "{name}: {:?}",
             s.warnings
         );

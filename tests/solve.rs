@@ -6,9 +6,9 @@ use common::*;
 use miprad::radiosity::decode::{Decoder, Variant};
 use miprad::radiosity::formfactor::{closed_form, point_to_polygon};
 use miprad::radiosity::hemicube::{Hemicube, Shot};
-use miprad::radiosity::hierarchy::Hierarchy;
+use miprad::session::Session;
 use miprad::radiosity::node::NodeId;
-use miprad::radiosity::solver::{SolveSettings, Solver};
+use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
 
 fn settings(scene: &Scene, variant: Variant) -> SolveSettings {
@@ -19,7 +19,7 @@ fn settings(scene: &Scene, variant: Variant) -> SolveSettings {
 
 fn receiver_mean(scene: &Scene, settings: &SolveSettings) -> f64 {
     let gpu = gpu();
-    let solved = miprad::run::solve(&gpu, scene, settings, |_| {}).expect("solve");
+    let solved = miprad::session::solve(&gpu, scene, settings, |_| {}).expect("solve");
     assert_clean(&gpu);
     let r = solved
         .report
@@ -80,7 +80,7 @@ fn closed_box_of_uniform_emission_has_b_equal_two_everywhere() {
     for variant in [Variant::HybridClamp, Variant::Hemicube] {
         let mut s = settings(&scene, variant);
         s.until = Some(1e-3);
-        let solved = miprad::run::solve(&gpu, &scene, &s, |_| {}).expect("solve");
+        let solved = miprad::session::solve(&gpu, &scene, &s, |_| {}).expect("solve");
         for o in &solved.report.objects {
             for k in 0..3 {
                 assert!(
@@ -106,9 +106,8 @@ fn power_identity_holds_at_every_shot() {
     let rho: f64 = 0.5;
     let s = settings(&scene, Variant::HybridClamp);
     let gpu = gpu();
-    let hierarchy = Hierarchy::new(&scene, &s.hierarchy).unwrap();
-    let hemicube = miprad::run::hemicube_for(&gpu, &scene, &hierarchy, &s).unwrap();
-    let mut solver = Solver::new(&scene, hierarchy, hemicube, s).unwrap();
+    let mut session = Session::new(&gpu, &scene, &s).unwrap();
+    let solver = &mut session.solver;
     let emitted: f64 = scene.emitted_power().iter().sum();
     let expected = emitted / (1.0 - rho);
     for shot in 0..40 {
@@ -142,27 +141,18 @@ fn power_identity_holds_at_every_shot() {
 fn check_twin(scene: &Scene, shooter: usize, max_abs: f64, max_rel: f64) -> usize {
     let s = settings(scene, Variant::Analytic);
     let gpu = gpu();
-    let hierarchy = Hierarchy::new(scene, &s.hierarchy).unwrap();
-    let mut hemicube = miprad::run::hemicube_for(&gpu, scene, &hierarchy, &s).unwrap();
+    let mut session = Session::new(&gpu, scene, &s).unwrap();
+    let (hemicube, hierarchy) = session.solver.hemicube_and_hierarchy();
     let poly = &scene.polygons[shooter];
     let corners = poly.corners;
-    let shot = Shot {
-        polygon: shooter,
-        node: NodeId::ROOT,
-        corners,
-        centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
-        normal: poly.normal,
-        tangent: corners[1] - corners[0],
-        res: 128,
-        area: poly.area,
-    };
-    let mut decoder = Decoder::new(&hierarchy).unwrap();
+    let shot = Shot::of_node(shooter, poly, NodeId::ROOT, poly.area, 128);
+    let mut decoder = Decoder::new(hierarchy).unwrap();
     let mut links = Vec::new();
     let readback = hemicube.render(&shot).unwrap();
     let stats = decoder.decode(
         &readback,
         &shot,
-        &hierarchy,
+        hierarchy,
         scene,
         Variant::Analytic,
         &mut links,
@@ -211,21 +201,12 @@ fn ids_decode_exactly() {
     let scene = parallel_squares(0.5);
     let s = settings(&scene, Variant::Analytic);
     let gpu = gpu();
-    let hierarchy = Hierarchy::new(&scene, &s.hierarchy).unwrap();
-    let mut hemicube = miprad::run::hemicube_for(&gpu, &scene, &hierarchy, &s).unwrap();
+    let mut session = Session::new(&gpu, &scene, &s).unwrap();
+    let (hemicube, hierarchy) = session.solver.hemicube_and_hierarchy();
     let poly = &scene.polygons[0];
     let c = poly.corners;
     let res = 128u32;
-    let shot = Shot {
-        polygon: 0,
-        node: NodeId::ROOT,
-        corners: c,
-        centre: 0.25 * (c[0] + c[1] + c[2] + c[3]),
-        normal: poly.normal,
-        tangent: c[1] - c[0],
-        res,
-        area: poly.area,
-    };
+    let shot = Shot::of_node(0, poly, NodeId::ROOT, poly.area, res);
     let readback = hemicube.render(&shot).unwrap();
     // The top face: right = tangent (+y here), up (row 0) = +bitangent = n x t.
     let n = poly.normal;

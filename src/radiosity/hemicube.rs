@@ -9,6 +9,7 @@
 
 use crate::error::Result;
 use crate::radiosity::node::NodeId;
+use crate::scene::Polygon;
 use glam::{DMat4, DVec3, DVec4};
 use std::f64::consts::PI;
 
@@ -28,6 +29,25 @@ pub struct Shot {
     pub res: u32,
     /// The node's area.
     pub area: f64,
+}
+
+impl Shot {
+    /// The shot of node `node` (of area `area`) of polygon `polygon` (`poly`) at resolution
+    /// `res`: centred on the node, facing along the polygon's normal, its top face's x axis
+    /// along the polygon's first edge.
+    pub fn of_node(polygon: usize, poly: &Polygon, node: NodeId, area: f64, res: u32) -> Shot {
+        let corners = node.corners(poly);
+        Shot {
+            polygon,
+            node,
+            corners,
+            centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
+            normal: poly.normal,
+            tangent: poly.corners[1] - poly.corners[0],
+            res,
+            area,
+        }
+    }
 }
 
 /// GPU and CPU time of one hemicube render, seconds.

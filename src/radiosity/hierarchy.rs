@@ -16,7 +16,7 @@
 //! - `total_power()` = emitted + reflected, where reflected accumulates every `area * dI` added.
 
 use crate::error::try_vec;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::node::{level_offset, tree_size, NodeId, MAX_LEVEL, MAX_POLYGONS};
 use crate::scene::{bilinear, Polygon, Rgb, Scene};
 use glam::DVec3;
@@ -54,26 +54,35 @@ impl HierarchySettings {
         let d = scene.diagonal();
         let d = if d.is_finite() && d > 0.0 { d } else { 1.0 };
         HierarchySettings {
-            patch_size: d / 128.0,
-            max_level: 10,
-            shooter_size: d / 16.0,
+            patch_size: d / Self::PATCHES_PER_DIAGONAL,
+            max_level: Self::DEFAULT_MAX_LEVEL,
+            shooter_size: d / Self::SHOOTERS_PER_DIAGONAL,
             min_power_fraction: 1e-3,
             leave_out: true,
-            max_aspect: 4.0,
+            max_aspect: Self::DEFAULT_MAX_ASPECT,
         }
     }
 
-    /// Range checks; errors name the command-line option.
+    /// Default leaf size: the scene's diagonal over this.
+    pub const PATCHES_PER_DIAGONAL: f64 = 128.0;
+    /// Default smallest shooter: the scene's diagonal over this.
+    pub const SHOOTERS_PER_DIAGONAL: f64 = 16.0;
+    /// Default deepest quadtree level.
+    pub const DEFAULT_MAX_LEVEL: u8 = 10;
+    /// Default aspect above which a quad is cut into near-square pieces.
+    pub const DEFAULT_MAX_ASPECT: f64 = 4.0;
+
+    /// Range checks; errors name the setting ([`Setting`]).
     pub fn validate(&self) -> Result<()> {
         if !(self.patch_size.is_finite() && self.patch_size > 0.0) {
             return Err(Error::setting(
-                "patch-size",
+                Setting::PatchSize,
                 format!("{} must be finite and > 0", self.patch_size),
             ));
         }
         if self.max_level > MAX_LEVEL {
             return Err(Error::setting(
-                "max-level",
+                Setting::MaxLevel,
                 format!(
                     "{} exceeds {MAX_LEVEL}, the deepest level the ID encoding holds exactly",
                     self.max_level
@@ -82,7 +91,7 @@ impl HierarchySettings {
         }
         if !(self.max_aspect == 0.0 || (self.max_aspect >= 1.0 && self.max_aspect.is_finite())) {
             return Err(Error::setting(
-                "max-aspect",
+                Setting::MaxAspect,
                 format!(
                     "{} must be 0 (never split) or a finite value >= 1",
                     self.max_aspect
@@ -91,13 +100,13 @@ impl HierarchySettings {
         }
         if self.shooter_size.is_nan() || self.shooter_size < 0.0 {
             return Err(Error::setting(
-                "shooter-size",
+                Setting::ShooterSize,
                 format!("{} must be >= 0", self.shooter_size),
             ));
         }
         if !(self.min_power_fraction >= 0.0 && self.min_power_fraction < 1.0) {
             return Err(Error::setting(
-                "min-power-fraction",
+                Setting::MinPowerFraction,
                 format!("{} must be in [0, 1)", self.min_power_fraction),
             ));
         }
@@ -110,6 +119,24 @@ impl HierarchySettings {
         if self.leave_out && !poly.is_emitter() && !poly.is_reflector() {
             return 0;
         }
+        self.full_depth_for(poly)
+    }
+
+    /// The level count of the shared ID texture: the deepest polygon's depth by the depth
+    /// rule, whether or not leave-out trims inert polygons, so a scene is solved with the same
+    /// texture either way. (The texture's size alone moves lavapipe's mip rounding for a few
+    /// pixels: up to 2.9 % on single objects between 7 and 10 levels, measured on the hall.)
+    pub fn texture_levels(&self, scene: &Scene) -> u8 {
+        scene
+            .polygons
+            .iter()
+            .map(|p| self.full_depth_for(p))
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The depth rule without leave-out.
+    fn full_depth_for(&self, poly: &Polygon) -> u8 {
         let ratio = poly.area.sqrt() / self.patch_size;
         if ratio.is_nan() || ratio <= 1.0 {
             return 0;
@@ -272,10 +299,10 @@ impl Hierarchy {
             leaf_count += 1usize << (2 * d as usize);
             if total > MAX_NODES {
                 return Err(Error::setting(
-                    "patch-size",
+                    Setting::PatchSize,
                     format!(
                         "{} is too fine: the hierarchies would exceed {MAX_NODES} nodes; \
-                         raise --patch-size or lower --max-level",
+                         raise the patch size or lower the deepest level",
                         s.patch_size
                     ),
                 ));
@@ -1156,7 +1183,7 @@ mod tests {
         let ok = HierarchySettings::for_scene(&scene);
         assert!(Hierarchy::new(&scene, &ok).is_ok());
         let name = |s: HierarchySettings| match Hierarchy::new(&scene, &s) {
-            Err(Error::Setting { name, msg }) => (name, msg),
+            Err(Error::Setting { setting, msg }) => (setting.name(), msg),
             other => panic!(
                 "expected a setting error, got {:?}",
                 other.map(|h| h.node_count())
@@ -1168,7 +1195,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "patch-size"
+            "patch_size"
         );
         assert_eq!(
             name(HierarchySettings {
@@ -1176,7 +1203,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "patch-size"
+            "patch_size"
         );
         assert_eq!(
             name(HierarchySettings {
@@ -1184,13 +1211,13 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "patch-size"
+            "patch_size"
         );
         let (n, msg) = name(HierarchySettings {
             max_level: 13,
             ..ok.clone()
         });
-        assert_eq!(n, "max-level");
+        assert_eq!(n, "max_level");
         assert!(msg.contains("12"), "{msg}");
         assert_eq!(
             name(HierarchySettings {
@@ -1198,7 +1225,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "shooter-size"
+            "shooter_size"
         );
         assert_eq!(
             name(HierarchySettings {
@@ -1206,7 +1233,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "shooter-size"
+            "shooter_size"
         );
         assert_eq!(
             name(HierarchySettings {
@@ -1215,7 +1242,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "min-power-fraction"
+            "min_power_fraction"
         );
         assert_eq!(
             name(HierarchySettings {
@@ -1224,7 +1251,7 @@ mod tests {
                 ..ok.clone()
             })
             .0,
-            "min-power-fraction"
+            "min_power_fraction"
         );
         // Too many nodes is refused before allocating: 5 polygons at 12 levels is ~112 million.
         let big: Vec<Polygon> = (0..5)
@@ -1250,13 +1277,13 @@ mod tests {
                 ..ok.clone()
             },
         ) {
-            Err(Error::Setting { name, msg }) => (name, msg),
+            Err(Error::Setting { setting, msg }) => (setting.name(), msg),
             other => panic!(
                 "expected a setting error, got {:?}",
                 other.map(|h| h.node_count())
             ),
         };
-        assert_eq!(n, "patch-size");
+        assert_eq!(n, "patch_size");
         assert!(msg.contains("nodes"), "{msg}");
     }
 }

@@ -4,23 +4,23 @@
 use crate::error::{Error, Result};
 use crate::radiosity::hemicube::Hemicube;
 use crate::radiosity::solver::{ShotRecord, SolveSettings, Solver, StageTimes};
-use crate::scene::Rgb;
+use crate::scene::{Rgb, Warning, WarningKind};
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
-
-const NO_LIGHT: &str = "no light reached any reflecting surface";
 
 /// A warning when shots were taken, the scene has reflecting surfaces, and none of the light
 /// arrived (usually faces wound the wrong way: they are one-sided, front counter-clockwise).
-fn no_light_reached<H: Hemicube>(solver: &Solver<'_, H>) -> Option<String> {
+fn no_light_reached<H: Hemicube>(solver: &Solver<'_, H>) -> Option<Warning> {
     let h = &solver.hierarchy;
     let reflected: f64 = h.reflected_power().iter().sum();
     let any_reflector = solver.scene.polygons.iter().any(|p| p.is_reflector());
     (!solver.history.is_empty() && any_reflector && reflected == 0.0).then(|| {
-        format!(
-            "{NO_LIGHT} in {} shots: check the faces' winding (one-sided, front = counter-clockwise seen from the front)",
-            solver.history.len()
+        Warning::new(
+            WarningKind::NoLightReached,
+            format!(
+                "no light reached any reflecting surface in {} shots: check the faces' winding (one-sided, front = counter-clockwise seen from the front)",
+                solver.history.len()
+            ),
         )
     })
 }
@@ -55,9 +55,28 @@ pub struct ObjectResult {
     pub mean_radiosity: Rgb,
 }
 
-/// One item a run skipped (see `--no-leave-out`).
+/// What a [`LeftOut`] entry counts: a stable identifier for scripts (`what` is prose).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeftOutKind {
+    /// Polygon draws culled before the draw (behind the shooter or facing away).
+    CulledDraws,
+    /// Hemicube faces that saw no geometry.
+    EmptyFaces,
+    /// Partial-occlusion passes of shots that provably see no occluder.
+    OcclusionPasses,
+    /// Updates to receivers of reflectance 0.
+    BlackUpdates,
+    /// Hierarchy below the root of polygons that neither reflect nor emit.
+    InertHierarchy,
+    /// The CPU cost of these decisions (a negative saving).
+    CullCost,
+}
+
+/// One item a run skipped (leave-out; none with it off).
 #[derive(Clone, Debug, Serialize)]
 pub struct LeftOut {
+    pub kind: LeftOutKind,
     pub what: String,
     pub count: u64,
     /// Bytes or seconds saved where measurable, with its unit in `unit`.
@@ -82,7 +101,7 @@ pub struct Report {
     pub push_pulls_skipped: u64,
     pub objects: Vec<ObjectResult>,
     pub left_out: Vec<LeftOut>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
     pub history: Vec<ShotRecord>,
 }
 
@@ -137,7 +156,7 @@ impl Report {
                     mean_radiosity,
                 })
                 .collect(),
-            left_out: left_out(solver, texture_levels),
+            left_out: left_out(solver),
             warnings: solver
                 .scene
                 .warnings
@@ -150,8 +169,15 @@ impl Report {
     }
 
     /// The solve's own warnings, not the scene's (printed after the solve).
-    pub fn solve_warnings(&self) -> impl Iterator<Item = &String> {
-        self.warnings.iter().filter(|w| w.starts_with(NO_LIGHT))
+    pub fn solve_warnings(&self) -> impl Iterator<Item = &Warning> {
+        self.warnings
+            .iter()
+            .filter(|w| w.kind == WarningKind::NoLightReached)
+    }
+
+    /// The left-out entry of `kind`, if leave-out was on.
+    pub fn left_out(&self, kind: LeftOutKind) -> Option<&LeftOut> {
+        self.left_out.iter().find(|l| l.kind == kind)
     }
 
     /// Writes the report as JSON atomically: a temporary file beside `path`, then a rename.
@@ -160,7 +186,7 @@ impl Report {
             path: path.to_path_buf(),
             msg: e.to_string(),
         })?;
-        write_atomic(path, &json)
+        crate::output::write_atomic(path, &json)
     }
 
     /// The timing table in the paper's terms.
@@ -207,42 +233,15 @@ impl Report {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary sibling and a rename, so no partial file is
-/// ever left at `path`.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let io = |e: std::io::Error| Error::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
-}
-
 /// The report's `left_out` list: what the run skipped and what that saved.
-fn left_out<H: Hemicube>(solver: &Solver<'_, H>, texture_levels: u8) -> Vec<LeftOut> {
+fn left_out<H: Hemicube>(solver: &Solver<'_, H>) -> Vec<LeftOut> {
     let s = &solver.settings.hierarchy;
     if !s.leave_out {
         return Vec::new();
     }
     let c = solver.left_out;
-    let item = |what: &str, count: u64, saved: Option<f64>, unit: Option<&str>| LeftOut {
+    let item = |kind, what: &str, count: u64, saved: Option<f64>, unit: Option<&str>| LeftOut {
+        kind,
         what: what.to_string(),
         count,
         saved,
@@ -262,45 +261,44 @@ fn left_out<H: Hemicube>(solver: &Solver<'_, H>, texture_levels: u8) -> Vec<Left
             nodes_saved += crate::radiosity::node::tree_size(full.depth_for(p)) - 1;
         }
     }
-    let texture_bytes = |levels: u8| ((1u64 << levels) as f64).powi(2) * 4.0 * 4.0 / 3.0;
     vec![
         item(
+            LeftOutKind::CulledDraws,
             "polygon draws culled before the draw (behind the shooter or facing away)",
             c.polygons_culled,
             Some(c.vertices_culled as f64),
             Some("vertices not drawn"),
         ),
         item(
+            LeftOutKind::EmptyFaces,
             "hemicube faces that saw no geometry, not drawn",
             c.faces_skipped,
             None,
             None,
         ),
         item(
+            LeftOutKind::OcclusionPasses,
             "partial-occlusion passes skipped (shot provably sees no occluder)",
             c.occlusion_passes_skipped,
             None,
             None,
         ),
         item(
+            LeftOutKind::BlackUpdates,
             "updates to receivers of reflectance 0",
             c.updates_skipped,
             None,
             None,
         ),
         item(
+            LeftOutKind::InertHierarchy,
             "hierarchy below the root of polygons that neither reflect nor emit",
             inert,
             Some(nodes_saved as f64 * NODE_BYTES),
             Some("bytes"),
         ),
         item(
-            "ID texture levels beyond the deepest polygon",
-            u64::from(s.max_level.saturating_sub(texture_levels)),
-            Some(texture_bytes(s.max_level) - texture_bytes(texture_levels)),
-            Some("bytes"),
-        ),
-        item(
+            LeftOutKind::CullCost,
             "cost of the culling decisions",
             solver.history.len() as u64,
             Some(-c.cull_s),

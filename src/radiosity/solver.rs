@@ -3,7 +3,7 @@
 //! `rho * dB_shooter * F(receiver -> shooter)` to each receiver's unpushed radiosity, and clear
 //! the shooter's unshot radiosity. Generic over [`Hemicube`], so it never sees Vulkan.
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::cull::Culling;
 use crate::radiosity::decode::{DecodeStats, Decoder, Link, Variant};
 use crate::radiosity::formfactor::AcosMode;
@@ -51,9 +51,9 @@ impl SolveSettings {
         SolveSettings {
             hierarchy: HierarchySettings::for_scene(scene),
             variant: Variant::HybridClamp,
-            max_res: 256,
-            min_res: 64,
-            lod_bias: 0.5,
+            max_res: Self::DEFAULT_MAX_RES,
+            min_res: Self::DEFAULT_MIN_RES,
+            lod_bias: Self::DEFAULT_LOD_BIAS,
             acos: AcosMode::Exact,
             shots: None,
             until: None,
@@ -63,44 +63,55 @@ impl SolveSettings {
         }
     }
 
-    /// Checks ranges; errors name the CLI option.
+    /// Default largest hemicube resolution.
+    pub const DEFAULT_MAX_RES: u32 = 256;
+    /// Default smallest hemicube resolution.
+    pub const DEFAULT_MIN_RES: u32 = 64;
+    /// Default mip LOD bias (see [`SolveSettings::for_scene`]).
+    pub const DEFAULT_LOD_BIAS: f32 = 0.5;
+    /// With neither stop given: stop at this unshot fraction...
+    pub const DEFAULT_UNTIL: f64 = 0.01;
+    /// ...or after this many shots.
+    pub const DEFAULT_SHOT_CAP: usize = 2000;
+
+    /// Checks ranges and contradictions; errors name the setting ([`Setting`]).
     pub fn validate(&self) -> Result<()> {
         self.hierarchy.validate()?;
         let even = |r: u32| r >= 8 && r.is_multiple_of(2) && r <= 8192;
         if !even(self.max_res) {
             return Err(Error::setting(
-                "hemicube",
+                Setting::MaxRes,
                 format!("{} must be even and in [8, 8192]", self.max_res),
             ));
         }
         if !even(self.min_res) || self.min_res > self.max_res {
             return Err(Error::setting(
-                "hemicube-min",
+                Setting::MinRes,
                 format!(
-                    "{} must be even, at least 8 and at most --hemicube {}",
+                    "{} must be even, at least 8 and at most the largest resolution {}",
                     self.min_res, self.max_res
                 ),
             ));
         }
         if !self.lod_bias.is_finite() || self.lod_bias.abs() > 16.0 {
             return Err(Error::setting(
-                "lod-bias",
+                Setting::LodBias,
                 format!("{} must be finite and within +-16", self.lod_bias),
             ));
         }
         if let Some(u) = self.until {
             if !(u.is_finite() && (0.0..1.0).contains(&u)) {
-                return Err(Error::setting("until", format!("{u} must be in [0, 1)")));
+                return Err(Error::setting(Setting::Until, format!("{u} must be in [0, 1)")));
             }
         }
         if self.overshoot && self.relax {
             return Err(Error::setting(
-                "relax",
-                "cannot be combined with --overshoot (both accelerate by shooting ahead)",
+                Setting::Acceleration,
+                "over-relaxation cannot be combined with overshooting (both accelerate by shooting ahead)",
             ));
         }
         if self.shots == Some(0) {
-            return Err(Error::setting("shots", "must be at least 1"));
+            return Err(Error::setting(Setting::Shots, "must be at least 1"));
         }
         Ok(())
     }
@@ -109,7 +120,7 @@ impl SolveSettings {
         match (self.shots, self.until) {
             (Some(n), _) => n,
             (None, Some(_)) => 1_000_000,
-            (None, None) => 2000,
+            (None, None) => Self::DEFAULT_SHOT_CAP,
         }
     }
 
@@ -117,7 +128,7 @@ impl SolveSettings {
         match (self.shots, self.until) {
             (_, Some(u)) => u,
             (Some(_), None) => 0.0,
-            (None, None) => 0.01,
+            (None, None) => Self::DEFAULT_UNTIL,
         }
     }
 }
@@ -209,7 +220,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         settings.validate()?;
         if settings.max_res > hemicube.max_res() {
             return Err(Error::setting(
-                "hemicube",
+                Setting::MaxRes,
                 format!(
                     "{} exceeds the backend's {}",
                     settings.max_res,
@@ -317,19 +328,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.times.push_pull += pp;
         self.times.select += select_s - pp;
 
-        let poly = &self.scene.polygons[shooter.polygon];
-        let corners = shooter.node.corners(poly);
         let res = self.resolution(shooter.power.iter().sum::<f64>().abs());
-        let shot = Shot {
-            polygon: shooter.polygon,
-            node: shooter.node,
-            corners,
-            centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
-            normal: poly.normal,
-            tangent: poly.corners[1] - poly.corners[0],
-            res,
-            area: shooter.area,
-        };
+        let poly = &self.scene.polygons[shooter.polygon];
+        let shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
         let leave_out = self.settings.hierarchy.leave_out;
         let culling = if leave_out {
             let t = Instant::now();
@@ -473,6 +474,21 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let s = t.elapsed().as_secs_f64();
         self.times.push_pull += s;
         self.times.total += s;
+    }
+
+    /// The hemicube pass the solver renders with.
+    pub fn hemicube(&self) -> &H {
+        &self.hemicube
+    }
+
+    /// The hemicube pass, for a render outside the solve (a discarded warm-up).
+    pub fn hemicube_mut(&mut self) -> &mut H {
+        &mut self.hemicube
+    }
+
+    /// The hemicube pass and the hierarchy together, for a render decoded outside the solve.
+    pub fn hemicube_and_hierarchy(&mut self) -> (&mut H, &Hierarchy) {
+        (&mut self.hemicube, &self.hierarchy)
     }
 
     /// The links of the last shot (for tests and diagnostics).

@@ -38,7 +38,7 @@ mod solve;
 #[cfg(test)]
 mod tests;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::node::{NodeId, MAX_LEVEL};
 use crate::scene::{Rgb, Scene};
 use serde::{Deserialize, Serialize};
@@ -344,7 +344,7 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
         )
         .map_err(|(ratio, sweeps)| {
             Error::setting(
-                "reference-tolerance",
+                Setting::ReferenceTolerance,
                 format!(
                     "residual power {ratio:.3e} of emitted after {sweeps} sweeps, above {:.1e} \
                      (reflectance up to {rho_max} converges too slowly)",
@@ -419,14 +419,14 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
 fn validate(scene: &Scene, s: &ReferenceSettings) -> Result<()> {
     if s.level > MAX_LEVEL {
         return Err(Error::setting(
-            "reference-level",
+            Setting::ReferenceLevel,
             format!("{} is above {MAX_LEVEL}", s.level),
         ));
     }
     let patches = scene.polygons.len().saturating_mul(1usize << (2 * s.level));
     if patches > MAX_PATCHES {
         return Err(Error::setting(
-            "reference-level",
+            Setting::ReferenceLevel,
             format!(
                 "{} polygons at level {} make {patches} patches, above {MAX_PATCHES} (the matrix has patches^2 pairs); lower the level",
                 scene.polygons.len(),
@@ -436,13 +436,13 @@ fn validate(scene: &Scene, s: &ReferenceSettings) -> Result<()> {
     }
     if s.rays < 2 {
         return Err(Error::setting(
-            "reference-rays",
+            Setting::ReferenceRays,
             format!("{} is below 2 (two ray sets)", s.rays),
         ));
     }
     if !(s.tolerance > 0.0 && s.tolerance < 1.0) {
         return Err(Error::setting(
-            "reference-tolerance",
+            Setting::ReferenceTolerance,
             format!("{} is not in (0, 1)", s.tolerance),
         ));
     }

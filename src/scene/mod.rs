@@ -172,6 +172,47 @@ pub struct Camera {
 }
 
 /// A loaded, validated scene.
+/// What a warning is about: a stable identifier for scripts and reports (the message is prose
+/// and may be reworded).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WarningKind {
+    /// A statement the loader does not know, ignored.
+    UnknownStatement,
+    /// A slightly non-planar face, projected onto its best-fit plane.
+    NonPlanarFace,
+    /// Corners on a straight edge, dropped.
+    StraightCorner,
+    /// A non-convex quad, split into two triangles.
+    NonConvexQuad,
+    /// Coplanar, same-facing faces that overlap.
+    CoplanarOverlap,
+    /// Shots were taken but no light reached any reflecting surface (faces wound the wrong way).
+    NoLightReached,
+}
+
+/// A non-fatal finding: its kind and one line of text (with `file:line` where there is one).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Warning {
+    pub kind: WarningKind,
+    pub message: String,
+}
+
+impl Warning {
+    pub fn new(kind: WarningKind, message: impl Into<String>) -> Warning {
+        Warning {
+            kind,
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct Scene {
     /// File stem, for reports.
@@ -182,7 +223,7 @@ pub struct Scene {
     /// From the `.camera` file beside the OBJ, when there is one.
     pub camera: Option<Camera>,
     /// Non-fatal findings (repaired faces, coplanar overlaps), one line each.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
     /// Polygons as loaded or built, before [`Scene::split_elongated`].
     pub source_polygons: usize,
     /// How many of those [`Scene::split_elongated`] cut into pieces.

@@ -49,7 +49,7 @@
 //!    `(0, 1, 2, 3), (0, 3, 4, 5), ...` and, for odd n, one final triangle, all with the face's
 //!    material and object and no warning. A non-convex n-gon is an error.
 
-use super::{newell_normal, Camera, Polygon, Rgb, Scene};
+use super::{newell_normal, Camera, Polygon, Rgb, Scene, Warning, WarningKind};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -144,7 +144,10 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
         let ids: Vec<usize> = face.vertices.iter().map(|v| v.1.unwrap_or(0)).collect();
         let built = build_face(&ids, &corners).map_err(at)?;
         for w in built.warnings {
-            warnings.push(format!("{}:{}: {w}", path.display(), face.line));
+            warnings.push(Warning::new(
+                w.kind,
+                format!("{}:{}: {}", path.display(), face.line, w.message),
+            ));
         }
         let object = *object_index.entry(face.object).or_insert_with(|| {
             objects.push(obj.object_names[face.object].clone());
@@ -167,17 +170,17 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
     overlaps.sort_unstable();
     overlaps.dedup();
     for &(first, second) in overlaps.iter().take(MAX_OVERLAP_WARNINGS) {
-        warnings.push(format!(
+        warnings.push(Warning::new(WarningKind::CoplanarOverlap, format!(
             "{}:{second}: face overlaps the coplanar, same-facing face at line {first}; which one the hemicube sees is the rasteriser's (deterministic) choice",
             path.display(),
-        ));
+        )));
     }
     if overlaps.len() > MAX_OVERLAP_WARNINGS {
-        warnings.push(format!(
+        warnings.push(Warning::new(WarningKind::CoplanarOverlap, format!(
             "{}: {} more pairs of coplanar overlapping faces",
             path.display(),
             overlaps.len() - MAX_OVERLAP_WARNINGS
-        ));
+        )));
     }
 
     if !polygons.iter().any(Polygon::is_emitter) {
@@ -322,7 +325,7 @@ struct ParsedObj {
     materials: Vec<Material>,
     libraries: Vec<PathBuf>,
     object_names: Vec<String>,
-    warnings: Vec<String>,
+    warnings: Vec<Warning>,
 }
 
 fn parse_obj(path: &Path, text: &str) -> Result<ParsedObj> {
@@ -463,9 +466,9 @@ fn parse_obj(path: &Path, text: &str) -> Result<ParsedObj> {
                     )));
                 }
                 if !unknown_warned.iter().any(|w| w == k) {
-                    out.warnings.push(format!(
-                        "{}:{line}: unknown statement '{k}' ignored",
-                        path.display()
+                    out.warnings.push(Warning::new(
+                        WarningKind::UnknownStatement,
+                        format!("{}:{line}: unknown statement '{k}' ignored", path.display()),
                     ));
                     unknown_warned.push(k.to_string());
                 }
@@ -573,7 +576,7 @@ fn parse_mtl(path: &Path, text: &str, materials: &mut Vec<Material>) -> Result<(
 #[derive(Debug)]
 struct Built {
     pieces: Vec<Vec<DVec3>>,
-    warnings: Vec<String>,
+    warnings: Vec<Warning>,
 }
 
 /// Checks and, where documented, repairs one face. `ids` are the vertex indices (for
@@ -643,10 +646,10 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
             for p in &mut pts {
                 *p -= (*p - centroid).dot(normal) * normal;
             }
-            warnings.push(format!(
+            warnings.push(Warning::new(WarningKind::NonPlanarFace, format!(
                 "slightly non-planar face (a corner {off:.3e} off its plane, {dev:.2e} of its \
                  size): corners projected onto the best-fit plane"
-            ));
+            )));
         }
     }
 
@@ -673,10 +676,10 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
         .collect();
     if !straight.is_empty() {
         let names: Vec<String> = straight.iter().map(|i| (i + 1).to_string()).collect();
-        warnings.push(format!(
+        warnings.push(Warning::new(WarningKind::StraightCorner, format!(
             "corner(s) {} lie on a straight edge and were dropped",
             names.join(", ")
-        ));
+        )));
         pts = pts
             .into_iter()
             .enumerate()
@@ -697,11 +700,11 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
     let pieces = match (m, reflex.as_slice()) {
         (3 | 4, []) => vec![pts],
         (4, &[r]) => {
-            warnings.push(format!(
+            warnings.push(Warning::new(WarningKind::NonConvexQuad, format!(
                 "non-convex quad (corner {} is reflex): split into two triangles along the \
                  diagonal through it",
                 r + 1
-            ));
+            )));
             let c = |k: usize| pts[(r + k) % 4];
             vec![vec![c(0), c(1), c(2)], vec![c(2), c(3), c(0)]]
         }
@@ -823,7 +826,7 @@ mod tests {
         assert_eq!(b.pieces[1][0], q[0]);
         let area: f64 = b.pieces.iter().map(|p| 0.5 * newell_normal(p).z).sum();
         assert!((area - 0.5 * newell_normal(&q).z).abs() < 1e-12, "{area}");
-        assert!(b.warnings[0].contains("non-convex quad"));
+        assert!(b.warnings[0].message.contains("non-convex quad"));
     }
 
     #[test]
@@ -848,7 +851,7 @@ mod tests {
         let q = [v(0., 0., 0.), v(1., 0., 0.), v(2., 0., 0.), v(0., 1., 0.)];
         let b = build_face(&ids(4), &q).unwrap();
         assert_eq!(b.pieces, vec![vec![q[0], q[2], q[3]]]);
-        assert!(b.warnings[0].contains("straight edge"));
+        assert!(b.warnings[0].message.contains("straight edge"));
     }
 
     #[test]
@@ -860,7 +863,7 @@ mod tests {
         for c in p {
             assert!((*c - p[0]).dot(n).abs() < 1e-15);
         }
-        assert!(b.warnings[0].contains("non-planar"));
+        assert!(b.warnings[0].message.contains("non-planar"));
         assert!(build_face(&ids(4), &q(1e-9)).unwrap().warnings.is_empty());
         assert!(build_face(&ids(4), &q(0.1))
             .unwrap_err()

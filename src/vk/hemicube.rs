@@ -15,7 +15,7 @@ use super::pipeline::{GraphicsPipeline, GraphicsPipelineDesc};
 use super::target::{read_rgba32f, ColorDepthTarget, TargetDesc};
 use super::timer::Timer;
 use super::Gpu;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::cull::Culling;
 use crate::radiosity::hemicube::{
     face_matrix, pixel_count, viewport, Hemicube, Readback, RenderTiming, Shot,
@@ -92,11 +92,16 @@ pub struct VkHemicube {
 }
 
 impl VkHemicube {
+    /// Levels of the ID texture this pass allocated (its finest node level).
+    pub fn texture_levels(&self) -> u8 {
+        self._texture.levels
+    }
+
     pub fn new(gpu: &Gpu, scene: &Scene, desc: &HemicubeDesc) -> Result<VkHemicube> {
         let max_res = desc.max_res;
         if max_res < 2 || !max_res.is_multiple_of(2) {
             return Err(Error::setting(
-                "hemicube",
+                Setting::MaxRes,
                 format!("resolution {max_res} must be even and at least 2"),
             ));
         }
@@ -106,7 +111,7 @@ impl VkHemicube {
             .min(gpu.limits().max_image_dimension2_d);
         if 3 * max_res > limit {
             return Err(Error::DeviceLimit(format!(
-                "a hemicube of resolution {max_res} needs a {}x{max_res} attachment; this device allows {limit} (use --hemicube {} or less)",
+                "a hemicube of resolution {max_res} needs a {}x{max_res} attachment; this device allows {limit} (a largest resolution of {} or less fits)",
                 3 * max_res,
                 (limit / 3) & !1
             )));
@@ -313,7 +318,7 @@ impl VkHemicube {
     fn render_impl(&mut self, shot: &Shot, faces: Option<[bool; 5]>) -> Result<Readback<'_>> {
         if shot.res < 2 || !shot.res.is_multiple_of(2) || shot.res > self.max_res {
             return Err(Error::setting(
-                "hemicube",
+                Setting::MaxRes,
                 format!(
                     "shot resolution {} must be even, in [2, {}]",
                     shot.res, self.max_res

@@ -7,7 +7,7 @@ use super::memory::{Buffer, Image};
 use super::sampler::NearestSampler;
 use super::transfer::{color_region, upload_image_levels, ImageUse};
 use super::Gpu;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use ash::vk;
 
 /// Packs a node the way the texture stores it (the fragment shader unpacks it).
@@ -36,14 +36,14 @@ impl IdTexture {
         let size = 1u32 << levels;
         if size > gpu.limits().max_image_dimension2_d {
             return Err(Error::DeviceLimit(format!(
-                "ID texture {size}x{size} exceeds the device's maxImageDimension2D {}; lower --max-level",
+                "ID texture {size}x{size} exceeds the device's maxImageDimension2D {}; lower the deepest level",
                 gpu.limits().max_image_dimension2_d
             )));
         }
         let max_bias = gpu.limits().max_sampler_lod_bias;
         if !lod_bias.is_finite() || lod_bias.abs() > max_bias {
             return Err(Error::setting(
-                "lod-bias",
+                Setting::LodBias,
                 format!("{lod_bias} is outside the device's +-{max_bias}"),
             ));
         }

@@ -109,14 +109,11 @@ impl VkView {
             )));
         }
         if atlas.tiles.len() != scene.polygons.len() {
-            return Err(Error::setting(
-                "scene",
-                format!(
+            return Err(Error::Mismatch(format!(
                     "{} atlas tiles for {} polygons",
                     atlas.tiles.len(),
                     scene.polygons.len()
-                ),
-            ));
+                )));
         }
         let mesh = Mesh::new(gpu, "view vertices", scene, origin)?;
         let mut polys: Vec<PolyGpu> = scene

@@ -1,22 +1,16 @@
-//! `miprad render`: solve, then render a camera view to EXR (linear radiance) or PNG (sRGB),
-//! optionally every K shots as the solution converges. `miprad view`: the same image in a
-//! window, updated after every shot, with an orbit camera (see [`view`]).
+//! `miprad view`: the solution in a window, updated after every shot, with an orbit camera.
 
-use crate::{check_writable, progress_bar, shot_progress, SolveArgs};
-use anyhow::{anyhow, bail, Context, Result};
+use super::args::{ImageArgs, SolveArgs};
+use anyhow::{anyhow, bail, Result};
 use clap::Args;
 use glam::{DQuat, DVec3};
-use miprad::radiosity::hierarchy::Hierarchy;
-use miprad::radiosity::report::{write_atomic, Report};
-use miprad::radiosity::solver::Solver;
-use miprad::render::{
-    ambient_term, check_output_path, tone_map, write_image, RenderSettings, Renderer,
-};
+use miprad::output::check_writable;
+use miprad::render::{ambient_term, check_output_path, tone_map, write_image, RenderSettings, Renderer};
 use miprad::scene::{Camera, Scene};
+use miprad::session::Session;
 use miprad::vk::context::GpuShared;
-use miprad::vk::hemicube::VkHemicube;
 use miprad::vk::window::{Presented, Presenter};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use winit::application::ApplicationHandler;
 use winit::dpi::PhysicalSize;
 use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
@@ -24,22 +18,6 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::raw_window_handle::{HasDisplayHandle, HasWindowHandle, RawWindowHandle};
 use winit::window::{Window, WindowId};
-
-#[derive(Args, Clone)]
-pub(crate) struct RenderArgs {
-    /// The scene (.obj).
-    pub scene: PathBuf,
-    /// Output image: .exr (linear radiance) or .png (sRGB).
-    #[arg(short = 'o', long = "output")]
-    pub output: PathBuf,
-    #[command(flatten)]
-    pub solve: SolveArgs,
-    #[command(flatten)]
-    pub image: ImageArgs,
-    /// Also write OUT-0001.EXT, OUT-0002.EXT, ... every K shots.
-    #[arg(long)]
-    pub every: Option<usize>,
-}
 
 #[derive(Args, Clone)]
 pub(crate) struct ViewArgs {
@@ -57,199 +35,6 @@ pub(crate) struct ViewArgs {
     /// --exit-after-shots is reached, else when the solve stops.
     #[arg(long)]
     pub screenshot: Option<PathBuf>,
-}
-
-/// How the image looks: shared by `render` and `view`.
-#[derive(Args, Clone)]
-pub(crate) struct ImageArgs {
-    /// Image width in pixels (`view`: the window's; the image follows the window).
-    #[arg(long, default_value_t = 512)]
-    pub width: u32,
-    /// Image height in pixels.
-    #[arg(long, default_value_t = 512)]
-    pub height: u32,
-    /// Camera as EYE,TARGET,UP,FOV_DEG: ten comma-separated numbers (default: the scene's
-    /// .camera file, else a view framing the scene's bounds; `view`: the starting camera).
-    #[arg(long, value_parser = parse_camera, allow_hyphen_values = true)]
-    pub camera: Option<Camera>,
-    /// PNG exposure in stops: radiance is scaled by 2^EV before the clamp to [0, 1] and the
-    /// sRGB curve. EXR holds the unscaled radiance.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub exposure: f64,
-    /// Show each patch flat (nearest) instead of the bilinear reconstruction.
-    #[arg(long)]
-    pub show_patches: bool,
-    /// Add the unshot power as an ambient term (Cohen et al. 1988); off by default.
-    #[arg(long)]
-    pub ambient: bool,
-}
-
-impl ImageArgs {
-    /// The renderer's settings (no ambient term: `--ambient` is applied per image).
-    fn render_settings(&self) -> RenderSettings {
-        RenderSettings {
-            width: self.width,
-            height: self.height,
-            camera: self.camera,
-            show_patches: self.show_patches,
-            ambient: None,
-        }
-    }
-}
-
-fn parse_camera(s: &str) -> std::result::Result<Camera, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("{t:?}: {e}")))
-        .collect::<std::result::Result<_, _>>()?;
-    if v.len() != 10 {
-        return Err(format!(
-            "expected 10 numbers EYE(3),TARGET(3),UP(3),FOV_DEG, got {}",
-            v.len()
-        ));
-    }
-    let camera = Camera {
-        eye: DVec3::new(v[0], v[1], v[2]),
-        target: DVec3::new(v[3], v[4], v[5]),
-        up: DVec3::new(v[6], v[7], v[8]),
-        fov_y_deg: v[9],
-    };
-    miprad::render::camera_frame(&camera).map_err(|e| e.to_string())?;
-    Ok(camera)
-}
-
-/// `OUT-0001.png` for `OUT.png` and index 1.
-fn numbered(path: &Path, index: usize) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!("{stem}-{index:04}.{ext}"))
-}
-
-pub(crate) fn render(args: &RenderArgs) -> Result<()> {
-    check_output_path(&args.output)?;
-    if let Some(r) = &args.solve.report {
-        check_writable(r)?;
-    }
-    if args.every == Some(0) {
-        bail!("invalid setting --every: must be at least 1");
-    }
-    if !args.image.exposure.is_finite() {
-        bail!(
-            "invalid setting --exposure: {} must be finite",
-            args.image.exposure
-        );
-    }
-    let (scene, settings) = args.solve.load(&args.scene)?;
-    let gpu = miprad::run::open_gpu(&args.solve.device.desc())?;
-    let rs = args.image.render_settings();
-    let bar = progress_bar(settings.shots);
-    let mut progress = shot_progress(&bar);
-
-    let mut written = Vec::new();
-    let (report, hierarchy, mut renderer) = match args.every {
-        None => {
-            let solved = miprad::run::solve(&gpu, &scene, &settings, &mut progress)?;
-            let renderer = Renderer::new(&gpu, &scene, &solved.hierarchy, &rs)?;
-            (solved.report, solved.hierarchy, renderer)
-        }
-        Some(k) => {
-            let hierarchy = Hierarchy::new(&scene, &settings.hierarchy)?;
-            let levels = hierarchy.max_depth();
-            let hemicube = miprad::run::hemicube_for(&gpu, &scene, &hierarchy, &settings)?;
-            let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &rs)?;
-            let mut solver = Solver::new(&scene, hierarchy, hemicube, settings.clone())?;
-            while !solver.done() {
-                match solver.step()? {
-                    Some(r) => progress(r),
-                    None => break,
-                }
-                let shots = solver.history.len();
-                if shots % k == 0 {
-                    // Pushing early changes no result: the shooter choice counts pending dI.
-                    solver.hierarchy.push_pull_all();
-                    if args.image.ambient {
-                        renderer.set_ambient(Some(ambient_term(&scene, &solver.hierarchy)));
-                    }
-                    let img = renderer.render(&scene, &solver.hierarchy)?;
-                    let path = numbered(&args.output, shots / k);
-                    write_image(&path, &img, args.image.exposure)?;
-                    written.push(path);
-                }
-            }
-            solver.finish();
-            let report = Report::new(&gpu.name, levels, &solver);
-            (report, solver.hierarchy, renderer)
-        }
-    };
-    drop(progress);
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    crate::print_summary(&report);
-    let ambient = args.image.ambient.then(|| ambient_term(&scene, &hierarchy));
-    renderer.set_ambient(ambient);
-    let img = renderer.render(&scene, &hierarchy)?;
-    let t = renderer.timing();
-    println!(
-        "image {}x{}: GPU upload {:.3} ms, raster {:.3} ms, readback {:.3} ms",
-        args.image.width,
-        args.image.height,
-        1e3 * t.upload_s,
-        1e3 * t.raster_s,
-        1e3 * t.readback_s
-    );
-    let messages = gpu.take_messages();
-    if gpu.validating() && !messages.is_empty() {
-        bail!(
-            "validation layer: {} message(s), first: {}",
-            messages.len(),
-            messages[0]
-        );
-    }
-    write_image(&args.output, &img, args.image.exposure)?;
-    for p in &written {
-        println!("wrote {}", p.display());
-    }
-    println!("wrote {}", args.output.display());
-
-    if let Some(path) = &args.solve.report {
-        // The solve's report plus what the image shows, so a reader knows whether the unshot
-        // power was added as ambient light.
-        let mut json = serde_json::to_value(&report).context("report")?;
-        let c = renderer.camera();
-        if let Some(obj) = json.as_object_mut() {
-            obj.insert(
-                "render".into(),
-                serde_json::json!({
-                    "output": args.output.display().to_string(),
-                    "every": args.every,
-                    "images": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-                    "width": args.image.width,
-                    "height": args.image.height,
-                    "camera": {
-                        "eye": c.eye.to_array(),
-                        "target": c.target.to_array(),
-                        "up": c.up.to_array(),
-                        "fov_y_deg": c.fov_y_deg,
-                    },
-                    "exposure_ev": args.image.exposure,
-                    "tone_map": "srgb(clamp(radiance * 2^EV, 0, 1)), 8 bit (PNG only)",
-                    "show_patches": args.image.show_patches,
-                    "ambient": ambient,
-                }),
-            );
-        }
-        let bytes = serde_json::to_vec_pretty(&json).context("report")?;
-        write_atomic(path, &bytes)?;
-        println!("report written to {}", path.display());
-    }
-    Ok(())
 }
 
 /// `miprad view`: solves shot by shot in a window. After each shot the hierarchy is pushed
@@ -309,12 +94,8 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     let extensions = miprad::vk::window::required_extensions(display)?;
     let gpu = GpuShared::with_extensions(&args.solve.device.desc(), &extensions)?;
 
-    let hierarchy = Hierarchy::new(&scene, &settings.hierarchy)?;
-    let levels = hierarchy.max_depth();
-    let hemicube = miprad::run::hemicube_for(&gpu, &scene, &hierarchy, &settings)?;
-    let rs = args.image.render_settings();
-    let renderer = Renderer::new(&gpu, &scene, &hierarchy, &rs)?;
-    let solver = Solver::new(&scene, hierarchy, hemicube, settings)?;
+    let session = Session::new(&gpu, &scene, &settings)?;
+    let renderer = Renderer::new(&gpu, &scene, &session.solver.hierarchy, &args.image.render_settings())?;
     let (lo, hi) = scene.bounds();
     let pivot = if lo.is_finite() && hi.is_finite() {
         0.5 * (lo + hi)
@@ -328,7 +109,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         gpu: gpu.clone(),
         orbit: Orbit::new(*renderer.camera(), pivot),
         renderer: Some(((args.image.width, args.image.height), renderer)),
-        solver,
+        session,
         shown: None,
         solving: true,
         dirty: true,
@@ -346,22 +127,15 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     if let Some(e) = app.error.take() {
         return Err(e);
     }
-    let messages = gpu.take_messages();
-    if gpu.validating() && !messages.is_empty() {
-        bail!(
-            "validation layer: {} message(s), first: {}",
-            messages.len(),
-            messages[0]
-        );
-    }
-    let solver = &app.solver;
+    app.session.check_validation()?;
+    let solver = &app.session.solver;
     println!(
         "{} shots, unshot fraction {:.5}",
         solver.history.len(),
         solver.unshot_fraction()
     );
     if let Some(path) = &args.solve.report {
-        Report::new(&gpu.name, levels, solver).write(path)?;
+        app.session.report().write(path)?;
         println!("report written to {}", path.display());
     }
     Ok(())
@@ -448,7 +222,7 @@ struct ViewApp<'s> {
     args: &'s ViewArgs,
     scene: &'s Scene,
     gpu: miprad::vk::Gpu,
-    solver: Solver<'s, VkHemicube>,
+    session: Session<'s>,
     orbit: Orbit,
     /// The renderer and the image size it was built for (rebuilt when the window resizes).
     renderer: Option<((u32, u32), Renderer)>,
@@ -470,8 +244,8 @@ impl ViewApp<'_> {
     fn title(&self) -> String {
         format!(
             "miprad \u{2014} shot {}, unshot {:.4}{}",
-            self.solver.history.len(),
-            self.solver.unshot_fraction(),
+            self.session.solver.history.len(),
+            self.session.solver.unshot_fraction(),
             if self.solving { "" } else { " (done)" }
         )
     }
@@ -503,7 +277,7 @@ impl ViewApp<'_> {
                 show_patches: self.args.image.show_patches,
                 ambient: None,
             };
-            let r = Renderer::new(&self.gpu, self.scene, &self.solver.hierarchy, &rs)?;
+            let r = Renderer::new(&self.gpu, self.scene, &self.session.solver.hierarchy, &rs)?;
             self.renderer = Some(((w, h), r));
         }
         let Some((_, renderer)) = self.renderer.as_mut() else {
@@ -514,9 +288,9 @@ impl ViewApp<'_> {
             .args
             .image
             .ambient
-            .then(|| ambient_term(self.scene, &self.solver.hierarchy));
+            .then(|| ambient_term(self.scene, &self.session.solver.hierarchy));
         renderer.set_ambient(ambient);
-        let img = renderer.render(self.scene, &self.solver.hierarchy)?;
+        let img = renderer.render(self.scene, &self.session.solver.hierarchy)?;
         let ev = self.args.image.exposure;
         let rgba: Vec<u8> = img
             .radiance
@@ -533,7 +307,7 @@ impl ViewApp<'_> {
         match shown.presenter.present(&rgba, img.width, img.height)? {
             Presented::Shown => {
                 self.dirty = false;
-                self.on_screen = Some((self.solver.history.len(), img));
+                self.on_screen = Some((self.session.solver.history.len(), img));
             }
             // Out of date: the swapchain was rebuilt; the next iteration renders again.
             Presented::Skipped => {}
@@ -545,15 +319,15 @@ impl ViewApp<'_> {
     /// One turn of the loop: a shot while solving, a frame when the image is stale, then the
     /// screenshot and exit checks. Returns true to exit.
     fn turn(&mut self) -> Result<bool> {
-        let shots = self.solver.history.len();
+        let shots = self.session.solver.history.len();
         let limit = self.args.exit_after_shots;
         if self.solving && !self.dirty {
-            if self.solver.done() {
+            if self.session.solver.done() {
                 self.solving = false;
                 self.dirty = true;
             } else if limit.map(|k| shots < k).unwrap_or(true) {
-                match self.solver.step()? {
-                    Some(_) => self.solver.finish(),
+                match self.session.solver.step()? {
+                    Some(_) => self.session.solver.finish(),
                     None => self.solving = false,
                 }
                 self.dirty = true;
@@ -562,7 +336,7 @@ impl ViewApp<'_> {
         if self.dirty {
             self.frame()?;
         }
-        let shots = self.solver.history.len();
+        let shots = self.session.solver.history.len();
         let current = !self.dirty && self.on_screen.as_ref().map(|(n, _)| *n) == Some(shots);
         let reached = match limit {
             Some(k) => shots >= k || !self.solving,

@@ -1,7 +1,8 @@
 //! `miprad bench SCENE.obj`: the variant sweep of [`miprad::bench`], with a progress bar; prints
 //! the reference's own error, the Pareto table, the comparisons and the paths written.
 
-use crate::{check_writable, load, DeviceArgs};
+use super::args::{load, DeviceArgs};
+use miprad::output::check_writable;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -37,9 +38,10 @@ pub(crate) struct BenchArgs {
     /// Stop a configuration at unshot power F of emitted (default 1e-3; quick 1e-2).
     #[arg(long)]
     pub until: Option<f64>,
-    /// Cut quads longer than A times their width before solving, as `solve` does (0: keep whole).
-    #[arg(long, default_value_t = 4.0)]
-    pub max_aspect: f64,
+    #[arg(long, help = format!(
+        "Cut quads longer than A times their width before solving, as `solve` does (0: keep whole) [default: {}]",
+        miprad::radiosity::hierarchy::HierarchySettings::DEFAULT_MAX_ASPECT))]
+    pub max_aspect: Option<f64>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -48,9 +50,11 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     // The bench's configurations share the default hierarchy settings, hence one cut.
     let scene = load(&args.scene)?;
     let mut base = SolveSettings::for_scene(&scene);
-    base.hierarchy.max_aspect = args.max_aspect;
+    if let Some(a) = args.max_aspect {
+        base.hierarchy.max_aspect = a;
+    }
     base.validate()?;
-    let scene = miprad::run::mesh(&scene, &base);
+    let scene = miprad::session::mesh(&scene, &base);
     std::fs::create_dir_all(&args.out)?;
     check_writable(&args.out.join("results.csv"))?;
     let cache = args.cache.clone().unwrap_or_else(|| args.out.clone());
@@ -68,7 +72,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     if let Some(u) = args.until {
         settings.until = u;
     }
-    let gpu = miprad::run::open_gpu(&args.device.desc())?;
+    let gpu = miprad::session::open_gpu(&args.device.desc())?;
     eprintln!(
         "{} configurations on {}; reference level {}, {} rays (computed once, then cached in {})",
         settings.configs.len(),

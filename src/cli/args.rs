@@ -1,0 +1,288 @@
+//! The options several subcommands share, and their mapping onto the library's settings. The
+//! library owns every default ([`SolveSettings::for_scene`] and its constants): an option the
+//! user did not give leaves the library's value alone, and the help texts print the library's
+//! constants. Setting errors come back typed ([`miprad::Setting`]) and are named by their flag
+//! in [`super::flag`].
+
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use glam::DVec3;
+use indicatif::{ProgressBar, ProgressStyle};
+use miprad::radiosity::decode::Variant;
+use miprad::radiosity::formfactor::AcosMode;
+use miprad::radiosity::hierarchy::HierarchySettings;
+use miprad::radiosity::report::Report;
+use miprad::radiosity::solver::{ShotRecord, SolveSettings};
+use miprad::render::RenderSettings;
+use miprad::scene::{Camera, Scene};
+use miprad::vk::GpuDesc;
+use std::io::IsTerminal;
+use std::path::Path;
+
+#[derive(Args, Clone)]
+pub(crate) struct DeviceArgs {
+    /// Enable the Vulkan validation layer; any warning or error fails the run.
+    #[arg(long)]
+    pub validate: bool,
+    /// Use the first device whose name contains this (also: env MIPRAD_DEVICE).
+    #[arg(long)]
+    pub device: Option<String>,
+}
+
+impl DeviceArgs {
+    pub(crate) fn desc(&self) -> GpuDesc {
+        GpuDesc {
+            validate: self.validate,
+            device_name: self.device.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum FfArg {
+    Hemicube,
+    Analytic,
+    Hybrid,
+    HybridClamp,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum AcosArg {
+    Exact,
+    Table,
+}
+
+#[derive(Args, Clone)]
+pub(crate) struct SolveArgs {
+    /// Stop after N shots.
+    #[arg(long)]
+    pub shots: Option<usize>,
+    #[arg(long, help = format!(
+        "Stop when unshot power falls to F times the emitted power [default with neither stop given: {} or {} shots]",
+        SolveSettings::DEFAULT_UNTIL, SolveSettings::DEFAULT_SHOT_CAP))]
+    pub until: Option<f64>,
+    /// Form-factor variant [default: hybrid-clamp].
+    #[arg(long, value_enum)]
+    pub ff: Option<FfArg>,
+    #[arg(long, help = format!(
+        "Largest hemicube resolution R (top face R x R); each shot picks R from its power [default: {}]",
+        SolveSettings::DEFAULT_MAX_RES))]
+    pub hemicube: Option<u32>,
+    #[arg(long, help = format!(
+        "Smallest hemicube resolution, at most --hemicube [default: {}, or --hemicube if that is smaller]",
+        SolveSettings::DEFAULT_MIN_RES))]
+    pub hemicube_min: Option<u32>,
+    #[arg(long, allow_negative_numbers = true, help = format!(
+        "Mip LOD bias: positive links coarser nodes (0.5 makes nearest-mip a floor: texels of 1-2 pixels) [default: {}]",
+        SolveSettings::DEFAULT_LOD_BIAS))]
+    pub lod_bias: Option<f32>,
+    #[arg(long, help = format!(
+        "Deepest quadtree level of any polygon (at most 12) [default: {}]",
+        HierarchySettings::DEFAULT_MAX_LEVEL))]
+    pub max_level: Option<u8>,
+    #[arg(long, help = format!(
+        "Target leaf size in scene units [default: scene diagonal / {}]",
+        HierarchySettings::PATCHES_PER_DIAGONAL))]
+    pub patch_size: Option<f64>,
+    #[arg(long, help = format!(
+        "Smallest shooter size in scene units [default: scene diagonal / {}]",
+        HierarchySettings::SHOOTERS_PER_DIAGONAL))]
+    pub shooter_size: Option<f64>,
+    #[arg(long, help = format!(
+        "Cut quads longer than A times their width into near-square pieces (0: keep every polygon whole) [default: {}]",
+        HierarchySettings::DEFAULT_MAX_ASPECT))]
+    pub max_aspect: Option<f64>,
+    /// Edge angles in the form factor: exact (atan2) or the paper's 2048-entry table [default: exact].
+    #[arg(long, value_enum)]
+    pub acos: Option<AcosArg>,
+    /// Accelerate convergence by overshooting (each shooter also sends its share of the ambient unshot radiosity).
+    #[arg(long)]
+    pub overshoot: bool,
+    /// Accelerate convergence by over-relaxation (shoot omega times the unshot radiosity, omega from the measured return fraction).
+    #[arg(long)]
+    pub relax: bool,
+    /// Run everything, leaving nothing out (for comparison with the default).
+    #[arg(long)]
+    pub no_leave_out: bool,
+    /// Timing floor: the same pass with a trivial ID-only fragment shader (results meaningless).
+    #[arg(long)]
+    pub floor_shader: bool,
+    /// Write the JSON report here.
+    #[arg(long)]
+    pub report: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub device: DeviceArgs,
+}
+
+impl SolveArgs {
+    /// The library's settings for `scene` with what the user gave on top. Not yet checked:
+    /// [`SolveSettings::validate`] refuses out-of-range and contradictory values.
+    pub(crate) fn settings(&self, scene: &Scene) -> SolveSettings {
+        let mut s = SolveSettings::for_scene(scene);
+        s.shots = self.shots;
+        s.until = self.until;
+        s.floor_shader = self.floor_shader;
+        s.overshoot = self.overshoot;
+        s.relax = self.relax;
+        s.hierarchy.leave_out = !self.no_leave_out;
+        if let Some(ff) = self.ff {
+            s.variant = match ff {
+                FfArg::Hemicube => Variant::Hemicube,
+                FfArg::Analytic => Variant::Analytic,
+                FfArg::Hybrid => Variant::Hybrid,
+                FfArg::HybridClamp => Variant::HybridClamp,
+            };
+        }
+        if let Some(r) = self.hemicube {
+            s.max_res = r;
+        }
+        // A smallest resolution the user gave is checked against the largest as given; the
+        // default follows a largest resolution set below it.
+        s.min_res = self.hemicube_min.unwrap_or(s.min_res.min(s.max_res));
+        if let Some(b) = self.lod_bias {
+            s.lod_bias = b;
+        }
+        if let Some(a) = self.acos {
+            s.acos = match a {
+                AcosArg::Exact => AcosMode::Exact,
+                AcosArg::Table => AcosMode::Table,
+            };
+        }
+        let h = &mut s.hierarchy;
+        if let Some(l) = self.max_level {
+            h.max_level = l;
+        }
+        if let Some(p) = self.patch_size {
+            h.patch_size = p;
+        }
+        if let Some(p) = self.shooter_size {
+            h.shooter_size = p;
+        }
+        if let Some(a) = self.max_aspect {
+            h.max_aspect = a;
+        }
+        s
+    }
+
+    /// Loads the scene, builds and checks the settings, and cuts the scene's elongated quads
+    /// ([`miprad::session::mesh`]): what every solving command works on.
+    pub(crate) fn load(&self, path: &Path) -> Result<(Scene, SolveSettings)> {
+        let scene = load(path)?;
+        let settings = self.settings(&scene);
+        settings.validate()?;
+        Ok((miprad::session::mesh(&scene, &settings), settings))
+    }
+}
+
+/// Loads a scene and prints its warnings.
+pub(crate) fn load(path: &Path) -> Result<Scene> {
+    let scene = Scene::load(path)?;
+    for w in &scene.warnings {
+        eprintln!("warning: {}", w.message);
+    }
+    Ok(scene)
+}
+
+/// How the image looks: shared by `render` and `view`.
+#[derive(Args, Clone)]
+pub(crate) struct ImageArgs {
+    /// Image width in pixels (`view`: the window's; the image follows the window).
+    #[arg(long, default_value_t = 512)]
+    pub width: u32,
+    /// Image height in pixels.
+    #[arg(long, default_value_t = 512)]
+    pub height: u32,
+    /// Camera as EYE,TARGET,UP,FOV_DEG: ten comma-separated numbers (default: the scene's
+    /// .camera file, else a view framing the scene's bounds; `view`: the starting camera).
+    #[arg(long, value_parser = parse_camera, allow_hyphen_values = true)]
+    pub camera: Option<Camera>,
+    /// PNG exposure in stops: radiance is scaled by 2^EV before the clamp to [0, 1] and the
+    /// sRGB curve. EXR holds the unscaled radiance.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub exposure: f64,
+    /// Show each patch flat (nearest) instead of the bilinear reconstruction.
+    #[arg(long)]
+    pub show_patches: bool,
+    /// Add the unshot power as an ambient term (Cohen et al. 1988); off by default.
+    #[arg(long)]
+    pub ambient: bool,
+}
+
+impl ImageArgs {
+    /// The renderer's settings (no ambient term: `--ambient` is applied per image).
+    pub(crate) fn render_settings(&self) -> RenderSettings {
+        RenderSettings {
+            width: self.width,
+            height: self.height,
+            camera: self.camera,
+            show_patches: self.show_patches,
+            ambient: None,
+        }
+    }
+}
+
+fn parse_camera(s: &str) -> std::result::Result<Camera, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<std::result::Result<_, _>>()?;
+    if v.len() != 10 {
+        return Err(format!(
+            "expected 10 numbers EYE(3),TARGET(3),UP(3),FOV_DEG, got {}",
+            v.len()
+        ));
+    }
+    let camera = Camera {
+        eye: DVec3::new(v[0], v[1], v[2]),
+        target: DVec3::new(v[3], v[4], v[5]),
+        up: DVec3::new(v[6], v[7], v[8]),
+        fov_y_deg: v[9],
+    };
+    miprad::render::camera_frame(&camera).map_err(|e| e.to_string())?;
+    Ok(camera)
+}
+
+/// A progress bar on a terminal, nothing otherwise.
+pub(crate) fn progress_bar(limit: Option<usize>) -> Option<ProgressBar> {
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = match limit {
+        Some(n) => ProgressBar::new(n as u64),
+        None => ProgressBar::new_spinner(),
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} shot {pos}{len} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    Some(bar)
+}
+
+pub(crate) fn shot_progress(bar: &Option<ProgressBar>) -> impl FnMut(&ShotRecord) + '_ {
+    move |r: &ShotRecord| {
+        if let Some(b) = bar {
+            b.set_position(r.index as u64 + 1);
+            b.set_message(format!("unshot {:.4}", r.unshot_fraction));
+        }
+    }
+}
+
+/// The timing table, the power balance and the per-object radiosity of a solve.
+pub(crate) fn print_summary(report: &Report) {
+    for w in report.solve_warnings() {
+        eprintln!("warning: {}", w.message);
+    }
+    print!("{}", report.timing_table());
+    println!(
+        "unshot fraction {:.5}; power emitted {:.4e}, total {:.4e} (per channel summed)",
+        report.unshot_fraction,
+        report.power.emitted.iter().sum::<f64>(),
+        report.power.total.iter().sum::<f64>()
+    );
+    for o in &report.objects {
+        println!(
+            "  {:<20} area {:>10.4}  B = [{:.4}, {:.4}, {:.4}]",
+            o.name, o.area, o.mean_radiosity[0], o.mean_radiosity[1], o.mean_radiosity[2]
+        );
+    }
+}

@@ -1,0 +1,175 @@
+//! The command line: `miprad solve | render | view | bench | info | devices`, one file per
+//! subcommand, the options they share in [`args`]. The parser owns the flag names; the library
+//! owns the defaults and returns typed setting errors, which [`flag`] names by their flag.
+//! Every failure ends as one `error: ...` line on stderr and exit code 1.
+
+mod args;
+mod bench;
+mod info;
+mod render;
+mod solve;
+mod view;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use miprad::Setting;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "miprad",
+    version,
+    about = "Hierarchical progressive radiosity with mipmapped ID textures and analytic form factors on Vulkan"
+)]
+pub(crate) struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Solve a scene and print the timing table; optionally write a JSON report.
+    Solve {
+        /// The scene (.obj with its .mtl; an optional STEM.camera beside it).
+        scene: PathBuf,
+        #[command(flatten)]
+        solve: args::SolveArgs,
+    },
+    /// Solve, then render a camera view to EXR (linear radiance) or PNG (sRGB).
+    Render(render::RenderArgs),
+    /// A window showing the solution update shot by shot.
+    View(view::ViewArgs),
+    /// Sweep the variants and settings, recording error against run time.
+    Bench(bench::BenchArgs),
+    /// Load a scene, validate it, and print what was found and which device would be used.
+    Info {
+        scene: PathBuf,
+        #[command(flatten)]
+        device: args::DeviceArgs,
+    },
+    /// List the Vulkan devices.
+    Devices,
+}
+
+/// The flag that sets `setting` (the library's field name where no flag sets it).
+pub(crate) fn flag(setting: Setting) -> String {
+    let f = match setting {
+        Setting::MaxRes => "--hemicube",
+        Setting::MinRes => "--hemicube-min",
+        Setting::LodBias => "--lod-bias",
+        Setting::Until => "--until",
+        Setting::Shots => "--shots",
+        Setting::Acceleration => "--relax",
+        Setting::PatchSize => "--patch-size",
+        Setting::MaxLevel => "--max-level",
+        Setting::MaxAspect => "--max-aspect",
+        Setting::ShooterSize => "--shooter-size",
+        Setting::Camera => "--camera",
+        Setting::ImageSize => "--width/--height",
+        Setting::Exposure => "--exposure",
+        Setting::ReferenceLevel => "--reference-level",
+        Setting::ReferenceRays => "--reference-rays",
+        Setting::BenchMaxShots => "--max-shots",
+        Setting::MinPowerFraction
+        | Setting::Ambient
+        | Setting::ReferenceTolerance
+        | Setting::BenchSweep => return setting.name().to_string(),
+    };
+    f.to_string()
+}
+
+/// One cause of an error as the user reads it: setting errors name the flag.
+fn describe(cause: &(dyn std::error::Error + 'static)) -> String {
+    match cause.downcast_ref::<miprad::Error>() {
+        Some(miprad::Error::Setting { setting, msg }) => {
+            format!("invalid setting {}: {msg}", flag(*setting))
+        }
+        _ => cause.to_string(),
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Solve { scene, solve } => solve::solve(&scene, &solve),
+        Command::Info { scene, device } => info::info(&scene, &device),
+        Command::Render(a) => render::render(&a),
+        Command::View(a) => view::view(&a),
+        Command::Bench(a) => bench::bench(&a),
+        Command::Devices => {
+            for d in miprad::vk::context::list_devices()? {
+                println!("{d}");
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Parses the command line, runs it, and prints any failure as one line.
+pub(crate) fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print and exit 0 as usual.
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprint!("{e}");
+            return ExitCode::FAILURE;
+        }
+        Err(e) => {
+            // A bad command line is a failure like any other: one line, exit 1.
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or("invalid command line");
+            eprintln!("error: {}", first.trim_start_matches("error: "));
+            return ExitCode::FAILURE;
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the chain of causes, skipping a cause its parent already spells out.
+            let mut line = String::new();
+            for cause in e.chain().map(describe) {
+                if !line.contains(&cause) {
+                    if !line.is_empty() {
+                        line.push_str(": ");
+                    }
+                    line.push_str(&cause);
+                }
+            }
+            eprintln!("error: {line}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_parser_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn setting_errors_name_the_flag() {
+        let e = anyhow::Error::new(miprad::Error::setting(Setting::MinRes, "too big"));
+        assert_eq!(describe(e.chain().next().unwrap()), "invalid setting --hemicube-min: too big");
+        // Every flag named exists on some subcommand.
+        let cmd = Cli::command();
+        let longs: Vec<String> = cmd
+            .get_subcommands()
+            .flat_map(|s| s.get_arguments().filter_map(|a| a.get_long()).map(|l| format!("--{l}")).collect::<Vec<_>>())
+            .collect();
+        for s in [
+            Setting::MaxRes, Setting::MinRes, Setting::LodBias, Setting::Until, Setting::Shots,
+            Setting::Acceleration, Setting::PatchSize, Setting::MaxLevel, Setting::MaxAspect,
+            Setting::ShooterSize, Setting::Camera, Setting::Exposure, Setting::ReferenceLevel,
+            Setting::ReferenceRays, Setting::BenchMaxShots,
+        ] {
+            let f = flag(s);
+            assert!(longs.contains(&f), "{s:?} maps to {f}, which no subcommand has");
+        }
+    }
+}
