@@ -1,4 +1,4 @@
-// Analytic differential-area-to-polygon form factor (METHOD.md section 4): the GLSL twin of
+// Analytic differential-area-to-polygon form factor (docs/method.md, section 1.5): the GLSL twin of
 // src/radiosity/formfactor.rs, which holds the f64 version, the tests and the reasoning behind
 // each guard. Keep the two in step: same names, same structure, same conventions.
 //

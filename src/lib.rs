@@ -10,6 +10,7 @@
 //! - [`vk`]: everything `ash`: context, memory, the ID texture, the hemicube pass, timers.
 //! - [`mod@reference`]: an independent CPU solver in `f64` used to measure error.
 
+pub mod atlas;
 pub mod bench;
 pub mod error;
 pub mod output;

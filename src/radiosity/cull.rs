@@ -1,5 +1,5 @@
-//! What a shot can leave out (issue "leave out what a scene does not need"), decided on the CPU
-//! from geometry alone, before the draw:
+//! What a shot can leave out ([`Culling`]), decided on the CPU from geometry alone, before the
+//! draw:
 //! - polygons wholly behind the shooter's plane (the shooter itself and anything coplanar
 //!   included) cannot be seen;
 //! - polygons whose back faces the shooter write only "nothing" and occlude only what their
@@ -11,36 +11,14 @@
 //!   partial-occlusion pass (tried for up to [`NO_OCCLUDER_PROOF_MAX`] kept polygons: the
 //!   proof is quadratic).
 
+pub use crate::radiosity::hemicube::Culling;
 use crate::radiosity::hemicube::{face_frustum, Shot};
 use crate::scene::Scene;
 
 /// Most polygons a shot may keep for the no-occluder proof to be attempted.
 pub const NO_OCCLUDER_PROOF_MAX: usize = 512;
 
-/// The decisions for one shot.
-#[derive(Clone, Debug, Default)]
-pub struct Culling {
-    /// Polygons to draw, in scene order.
-    pub polygons: Vec<u32>,
-    /// Hemicube faces to draw (0 = top).
-    pub faces: [bool; 5],
-    /// Proven: no polygon occludes another as seen from the shooter.
-    pub no_occluder: bool,
-    /// Polygons left out of the draw.
-    pub culled: usize,
-}
-
 impl Culling {
-    /// Draw everything (`--no-leave-out`).
-    pub fn everything(scene: &Scene) -> Culling {
-        Culling {
-            polygons: (0..scene.polygons.len() as u32).collect(),
-            faces: [true; 5],
-            no_occluder: false,
-            culled: 0,
-        }
-    }
-
     /// The leave-out decisions for `shot`; `eps` is the distance below which a point counts as
     /// on a plane (the hemicube's clip offset).
     pub fn for_shot(scene: &Scene, shot: &Shot, eps: f64) -> Culling {

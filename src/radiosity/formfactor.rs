@@ -1,4 +1,4 @@
-//! The analytic differential-area-to-polygon form factor in `f64` (METHOD.md section 4): the
+//! The analytic differential-area-to-polygon form factor in `f64` (docs/method.md, section 1.5): the
 //! twin of `shaders/formfactor.glsl`, used by tests and the reference solver. Also the paper's
 //! 2048-entry acos table (an option, not the default) and the closed-form oracles from Howell's
 //! catalogue that tests across the crate compare against.
@@ -57,21 +57,6 @@ pub fn point_to_polygon_table(x: DVec3, n: DVec3, corners: &[DVec3], table: &Aco
     polygon_sum(x, n, corners, &|_c_len: f64, d: f64, r_lens: f64| {
         table.acos(d / r_lens)
     })
-}
-
-/// [`point_to_polygon`] or [`point_to_polygon_table`] as `mode` says (`table` is only read for
-/// [`AcosMode::Table`]).
-pub fn point_to_polygon_mode(
-    x: DVec3,
-    n: DVec3,
-    corners: &[DVec3],
-    mode: AcosMode,
-    table: &AcosTable,
-) -> f64 {
-    match mode {
-        AcosMode::Exact => point_to_polygon(x, n, corners),
-        AcosMode::Table => point_to_polygon_table(x, n, corners, table),
-    }
 }
 
 /// The sum over the clipped polygon's edges; `angle(|c|, d, |R_g||R_g+1|)` gives an edge's angle.
@@ -286,7 +271,7 @@ impl AcosTable {
     }
 }
 
-/// Closed-form view factors (Howell's catalogue numbering), the oracles of ORACLES.md.
+/// Closed-form view factors (Howell's catalogue numbering), the oracles of docs/method.md (section 2.1).
 pub mod closed_form {
     use std::f64::consts::PI;
 
@@ -405,7 +390,7 @@ mod tests {
         }
     }
 
-    // Closed forms against ORACLES.md: these are recomputed to >= 10 digits, so 1e-9 (7e-7 where
+    // Closed forms against docs/method.md (section 2.1): these are recomputed to >= 10 digits, so 1e-9 (7e-7 where
     // only 7 digits are given).
     #[test]
     fn closed_forms_match_oracles() {
@@ -563,7 +548,7 @@ mod tests {
         }
     }
 
-    // A floor point on the shared edge under a unit wall: the exact limit 0.5 (ORACLES), no NaN,
+    // A floor point on the shared edge under a unit wall: the exact limit 0.5 (docs/method.md, section 2.1), no NaN,
     // and continuous with points 1e-9 in front of the wall (F there is 0.5 - O(1e-9 log 1e-9)).
     #[test]
     fn receiver_on_edge_limit() {

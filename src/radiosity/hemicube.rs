@@ -50,6 +50,19 @@ impl Shot {
     }
 }
 
+/// What one shot draws: the leave-out decisions ([`crate::radiosity::cull`] makes them).
+#[derive(Clone, Debug, Default)]
+pub struct Culling {
+    /// Polygons to draw, in scene order.
+    pub polygons: Vec<u32>,
+    /// Hemicube faces to draw (0 = top).
+    pub faces: [bool; 5],
+    /// Proven: no polygon occludes another as seen from the shooter.
+    pub no_occluder: bool,
+    /// Polygons left out of the draw.
+    pub culled: usize,
+}
+
 /// GPU and CPU time of one hemicube render, seconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct RenderTiming {
@@ -78,7 +91,7 @@ pub trait Hemicube {
     fn render_culled(
         &mut self,
         shot: &Shot,
-        culling: &crate::radiosity::cull::Culling,
+        culling: &Culling,
     ) -> Result<Readback<'_>>;
     /// Largest resolution this hemicube can render.
     fn max_res(&self) -> u32;
@@ -238,9 +251,9 @@ mod tests {
 
     #[test]
     fn delta_form_factors_sum_to_one_to_the_known_order() {
-        // ORACLES lists the midpoint-rule sums of the whole hemicube: 1 + e_n with e_n below
-        // (its "top face" row is the total of top and sides, as recomputing it shows). f32
-        // storage adds about 1e-7 relative per value (summed in f64), far below 1 % of e_n.
+        // The midpoint-rule sums of the whole hemicube are 1 + e_n with e_n below (docs/method.md,
+        // section 2.3). f32 storage adds about 1e-7 relative per value (summed in f64), far
+        // below 1 % of e_n.
         for &(n, e_n) in &[
             (32u32, 5.29e-4),
             (64, 1.32e-4),

@@ -1,4 +1,4 @@
-//! Per-polygon patch hierarchies (METHOD.md sections 1, 5, 6): one full quadtree per polygon over
+//! Per-polygon patch hierarchies (docs/method.md, sections 1.2, 1.6, 1.7): one full quadtree per polygon over
 //! its parameter square, down to the polygon's depth, with radiosity `B`, unshot radiosity `dB`
 //! and unpushed radiosity `dI` per node and RGB channel, plus the greedy shooter choice.
 //!
@@ -606,7 +606,7 @@ impl Hierarchy {
         s
     }
 
-    /// Greedy shooter choice (METHOD.md section 6): the polygon with the most unshot power,
+    /// Greedy shooter choice (docs/method.md, section 1.7): the polygon with the most unshot power,
     /// push-pulled if dirty, then down from its root into the child with the most unshot power
     /// while that child keeps at least `min_power_fraction` of the scene's unshot power and is at
     /// least `shooter_size` large. `None` when nothing is left to shoot.

@@ -10,7 +10,7 @@
 use super::memory::{Image, Staging};
 use super::transfer::color_region;
 use super::{vk_err, Gpu};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use ash::vk;
 
 const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
@@ -235,8 +235,36 @@ impl Drop for ColorDepthTarget {
 
 /// The first `count` RGBA32F pixels of a readback, after its submission's fence.
 pub(crate) fn read_rgba32f(staging: &Staging, count: usize) -> Result<&[[f32; 4]]> {
-    let bytes = staging.read((count * 16) as u64)?;
-    // SAFETY: the mapping is at least 16-byte aligned (Vulkan guarantees
-    // minMemoryMapAlignment >= 64) and holds `count` RGBA32F pixels.
-    Ok(unsafe { std::slice::from_raw_parts(bytes.as_ptr() as *const [f32; 4], count) })
+    as_rgba32f(staging.read((count * 16) as u64)?, count)
+}
+
+/// The first `count` RGBA32F pixels of `bytes`, or an error when `bytes` holds fewer (a
+/// staging buffer smaller than the image asked of it) or is not aligned for `f32`.
+fn as_rgba32f(bytes: &[u8], count: usize) -> Result<&[[f32; 4]]> {
+    // SAFETY: every bit pattern is a valid f32; `align_to` only yields whole, aligned elements.
+    let (head, pixels, _) = unsafe { bytes.align_to::<[f32; 4]>() };
+    if !head.is_empty() || pixels.len() < count {
+        return Err(Error::Mismatch(format!(
+            "a readback of {count} RGBA32F pixels from {} mapped bytes{}",
+            bytes.len(),
+            if head.is_empty() { "" } else { " (misaligned)" }
+        )));
+    }
+    Ok(&pixels[..count])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_short_or_misaligned_mapping_is_an_error_not_a_longer_slice() {
+        let words = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
+        // SAFETY: viewing f32s as bytes.
+        let bytes: &[u8] = unsafe { std::slice::from_raw_parts(words.as_ptr().cast(), 32) };
+        assert_eq!(as_rgba32f(bytes, 2).unwrap(), &[[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]);
+        assert_eq!(as_rgba32f(bytes, 1).unwrap().len(), 1);
+        assert!(matches!(as_rgba32f(bytes, 3), Err(Error::Mismatch(_))));
+        assert!(matches!(as_rgba32f(&bytes[1..], 1), Err(Error::Mismatch(_))));
+    }
 }

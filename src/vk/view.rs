@@ -22,7 +22,7 @@ use super::timer::Timer;
 use super::transfer::{color_region, upload_image_levels, ImageUse};
 use super::Gpu;
 use crate::error::{Error, Result};
-use crate::render::Atlas;
+use crate::atlas::Atlas;
 use crate::scene::Scene;
 use ash::vk;
 use glam::{DVec3, Mat4};
