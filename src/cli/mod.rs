@@ -172,4 +172,64 @@ mod tests {
             assert!(longs.contains(&f), "{s:?} maps to {f}, which no subcommand has");
         }
     }
+
+    /// The README's command-line tour, per subcommand: the long options it names
+    /// (`[solve options]` standing for those of `solve`).
+    fn readme_options() -> std::collections::BTreeMap<String, std::collections::BTreeSet<String>> {
+        let readme = include_str!("../../README.md");
+        let start = readme.find("## Command line").expect("a Command line section");
+        let mut out = std::collections::BTreeMap::new();
+        let mut current: Option<String> = None;
+        for line in readme[start..].lines().skip(1) {
+            if line.starts_with("## ") {
+                break;
+            }
+            let Some(body) = line.strip_prefix("    ") else {
+                current = None;
+                continue;
+            };
+            let body = body.trim_start();
+            if let Some(rest) = body.strip_prefix("miprad ") {
+                let name = rest.split_whitespace().next().unwrap_or_default().to_string();
+                out.entry(name.clone()).or_insert_with(std::collections::BTreeSet::new);
+                current = Some(name);
+            }
+            let Some(name) = &current else { continue };
+            let mut words: Vec<String> = body
+                .split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+                .filter(|w| w.starts_with("--") && w.len() > 2)
+                .map(str::to_string)
+                .collect();
+            if body.contains("[solve options]") {
+                words.extend(out.get("solve").cloned().unwrap_or_default());
+            }
+            out.get_mut(name).unwrap().extend(words);
+        }
+        out
+    }
+
+    #[test]
+    fn the_readme_tour_lists_exactly_the_options_of_each_subcommand() {
+        let readme = readme_options();
+        let cmd = Cli::command();
+        let mut names = Vec::new();
+        for sub in cmd.get_subcommands() {
+            let name = sub.get_name().to_string();
+            if name == "help" {
+                continue;
+            }
+            let clap: std::collections::BTreeSet<String> = sub
+                .get_arguments()
+                .filter_map(|a| a.get_long())
+                .filter(|l| *l != "help" && *l != "version")
+                .map(|l| format!("--{l}"))
+                .collect();
+            let documented = readme
+                .get(&name)
+                .unwrap_or_else(|| panic!("README tour lacks `miprad {name}`"));
+            assert_eq!(documented, &clap, "`miprad {name}`: README (left) vs --help (right)");
+            names.push(name);
+        }
+        assert_eq!(readme.len(), names.len(), "README names subcommands clap lacks: {readme:?}");
+    }
 }
