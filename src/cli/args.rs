@@ -286,3 +286,54 @@ pub(crate) fn print_summary(report: &Report) {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use miprad::{Error, Setting};
+
+    #[derive(Parser)]
+    struct Solve {
+        #[command(flatten)]
+        solve: SolveArgs,
+    }
+
+    fn settings(args: &[&str]) -> miprad::Result<SolveSettings> {
+        let parsed = Solve::try_parse_from(std::iter::once("solve").chain(args.iter().copied()))
+            .expect("parses");
+        let scene = Scene::from_polygons("empty", Vec::new(), Vec::new());
+        let s = parsed.solve.settings(&scene);
+        s.validate().map(|()| s)
+    }
+
+    fn refused(args: &[&str]) -> Setting {
+        match settings(args) {
+            Err(Error::Setting { setting, .. }) => setting,
+            other => panic!("{args:?}: expected a setting error, got {:?}", other.map(|_| ())),
+        }
+    }
+
+    #[test]
+    fn options_not_given_keep_the_librarys_defaults() {
+        let scene = Scene::from_polygons("empty", Vec::new(), Vec::new());
+        let library = SolveSettings::for_scene(&scene);
+        let cli = settings(&[]).unwrap();
+        assert_eq!(
+            serde_json::to_value(&cli).unwrap(),
+            serde_json::to_value(&library).unwrap()
+        );
+    }
+
+    #[test]
+    fn contradictory_resolutions_are_refused_not_clamped() {
+        assert_eq!(refused(&["--hemicube", "64", "--hemicube-min", "128"]), Setting::MinRes);
+        // Only the largest given: the default smallest follows it down.
+        let s = settings(&["--hemicube", "32"]).unwrap();
+        assert_eq!((s.max_res, s.min_res), (32, 32));
+        assert_eq!(refused(&["--overshoot", "--relax"]), Setting::Acceleration);
+        assert_eq!(refused(&["--shots", "0"]), Setting::Shots);
+        assert_eq!(refused(&["--until", "1.5"]), Setting::Until);
+        assert_eq!(refused(&["--max-aspect", "0.5"]), Setting::MaxAspect);
+    }
+}
