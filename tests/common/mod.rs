@@ -1,5 +1,11 @@
-//! Helpers shared by the GPU tests: small scenes built in code and a validated device.
+//! Helpers shared by the GPU tests: small scenes built in code, a validated device, and (in
+//! `solving`) solving and shooting for the stability tests. Each test file uses a part of them.
 #![allow(dead_code)]
+
+mod solving;
+
+#[allow(unused_imports)] // not every test file uses every part
+pub use solving::*;
 
 use glam::DVec3;
 use miprad::scene::{Polygon, Scene};
@@ -124,4 +130,54 @@ pub fn random_quads(count: usize, rnd: &mut impl FnMut() -> f64) -> Scene {
         names.push(format!("q{i}"));
     }
     Scene::from_polygons("random", polys, names)
+}
+
+/// `scene` with every corner multiplied by `k`.
+pub fn scaled_scene(scene: &Scene, k: f64) -> Scene {
+    let mut out = scene.clone();
+    for p in &mut out.polygons {
+        let c: Vec<DVec3> = p.corners[..p.sides as usize]
+            .iter()
+            .map(|c| *c * k)
+            .collect();
+        *p = Polygon::new(&c, p.reflectance, p.emission, p.object);
+    }
+    out
+}
+
+/// A unit wall (emitter, x = 0, facing +x) over a floor `l` long and 1 wide.
+pub fn wall_over_long_floor(l: f64) -> Scene {
+    let wall = quad(
+        [[0., 0., 0.], [0., 1., 0.], [0., 1., 1.], [0., 0., 1.]],
+        0.0,
+        1.0,
+        0,
+    );
+    let floor = quad(
+        [[0., 0., 0.], [l, 0., 0.], [l, 1., 0.], [0., 1., 0.]],
+        0.5,
+        0.0,
+        1,
+    );
+    Scene::from_polygons(
+        "grazing",
+        vec![wall, floor],
+        vec!["emitter".into(), "receiver".into()],
+    )
+}
+
+/// A square of side `a` centred at `c`, in the plane z = c.z, facing +z (`up`) or -z.
+pub fn square(c: [f64; 3], a: f64, up: bool, rho: f64, e: f64, object: usize) -> Polygon {
+    let h = 0.5 * a;
+    let [x, y, z] = c;
+    let mut q = [
+        [x - h, y - h, z],
+        [x + h, y - h, z],
+        [x + h, y + h, z],
+        [x - h, y + h, z],
+    ];
+    if !up {
+        q.swap(1, 3);
+    }
+    quad(q, rho, e, object)
 }
