@@ -176,7 +176,9 @@ impl AngleErr {
 // itself (the rounding of cos t, sin t is ~1e-16). Expected: acos loses half the digits near
 // t = 0 (its error ~ sqrt(eps)), atan2 stays at rounding, the table is ~1e-3 rad near |c| = 1
 // and 0.07 rad near |c| = 0.09 (see formfactor.rs). Then the form factor with the exact angles
-// and with the table, on the oracles' configurations.
+// and with the table, on configurations of known value: Howell's B-3 (under a corner of a
+// unit square) and four times it (under the centre of a 2 x 2 square), the limit 0.5 beside
+// an edge, and, as an approximation for a square far away, the equal-area disk.
 #[test]
 fn error_table_acos_table_against_exact_against_atan2() {
     let table = AcosTable::paper();
@@ -228,7 +230,7 @@ fn error_table_acos_table_against_exact_against_atan2() {
     );
     assert!(tab.large < 0.08 && tab.large > 3e-3, "{}", tab.large);
 
-    // The form factor with the exact angles and with the table, on the oracles.
+    // The form factor with the exact angles and with the table, against those values.
     let unit = |z: f64, s: f64| {
         [
             DVec3::new(-s, -s, z),

@@ -128,8 +128,8 @@ fn a_light_close_over_a_huge_floor() {
 // Expected B = rho * E * F(tiny -> light) (the tiny square faces up and sees only the light).
 // From the light's hemicube the square covers ~0.4 % of a pixel (R 256), so no pixel centre
 // falls on it and it receives nothing: sub-pixel receivers are outside what hemicube
-// visibility can link (ORACLES: small receivers alias; the analytic value only fixes the
-// magnitude of a node once it is seen). Held here: no NaN, B in [0, exact] (never more: a
+// visibility can link (receivers smaller than a pixel alias; the analytic value only fixes
+// the magnitude of a node once it is seen). Held here: no NaN, B in [0, exact] (never more: a
 // seen node gets the analytic value), and the floor's power within 2 % of exact.
 #[test]
 fn a_tiny_receiver_on_a_huge_floor() {

@@ -35,7 +35,8 @@ struct Stiff {
     bound: (f64, f64),
     /// Per-shot form-factor sums `sum_links A_node F / A_shooter`, min and max.
     ff_sum: (f64, f64),
-    /// Largest relative deviation of the uncorrected ORACLES identity over all shots.
+    /// Largest relative deviation over all shots of the power identity, uncorrected:
+    /// `sum A B + rho / (1 - rho) sum A dB = sum A E / (1 - rho)`.
     identity_dev: f64,
     /// Shots after which unshot power was higher than before.
     rises: usize,
