@@ -10,7 +10,6 @@ use miprad::radiosity::formfactor::AcosMode;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::reference::{self, ReferenceSettings};
 use miprad::scene::Scene;
-use std::path::PathBuf;
 
 /// A closed unit box whose ceiling emits, with a floating two-sided square blocker (two quads
 /// back to back) between ceiling and floor: shadows and partial occlusion, but no contact line
@@ -37,12 +36,6 @@ fn box_with_blocker() -> Scene {
     let mut objects = s.objects.clone();
     objects.push("blocker".into());
     Scene::from_polygons("box-with-blocker", polygons, objects)
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("miprad-bench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
 }
 
 /// Every tag opened is closed, in order: a check that the SVG is well-formed XML-ish (text is

@@ -1,29 +1,8 @@
 //! The command line as a user meets it: exit codes and one clear error line.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
 
-fn miprad(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_miprad"))
-        .args(args)
-        .output()
-        .expect("run miprad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn cornell() -> String {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cornell/cornell.obj").to_string()
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("miprad-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::*;
 
 #[test]
 fn help_documents_the_commands() {

@@ -12,11 +12,12 @@
 //! - the binary never panics (exit 101) or dies of a signal; it exits 0, or 1 with exactly one
 //!   `error:` line; a failed solve leaves no report behind.
 
+mod common;
+
+use common::*;
 use miprad::scene::Scene;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::path::Path;
 
 /// Deterministic xorshift64*.
 struct Rng(u64);
@@ -45,18 +46,6 @@ impl Rng {
     fn pick<'a, T>(&mut self, v: &'a [T]) -> &'a T {
         &v[self.below(v.len())]
     }
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    static COUNT: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "miprad-fuzz-{}-{}-{name}",
-        std::process::id(),
-        COUNT.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -589,44 +578,6 @@ fn the_loader_survives_5000_mutated_scenes() {
 // ---------------------------------------------------------------------------------------------
 // The command line
 
-fn cornell() -> String {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cornell/cornell.obj").to_string()
-}
-
-/// Runs the binary; `(exit code or -signal, stdout, stderr)`.
-fn miprad(args: &[String], env: &[(&str, &str)], vmem_kb: Option<u64>) -> (i32, String, String) {
-    let bin = env!("CARGO_BIN_EXE_miprad");
-    let mut cmd = match vmem_kb {
-        Some(kb) => {
-            let mut c = Command::new("sh");
-            c.arg("-c")
-                .arg(format!("ulimit -v {kb} && exec \"$0\" \"$@\""))
-                .arg(bin)
-                .args(args);
-            c
-        }
-        None => {
-            let mut c = Command::new(bin);
-            c.args(args);
-            c
-        }
-    };
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    let out = cmd.output().expect("run miprad");
-    use std::os::unix::process::ExitStatusExt;
-    let code = out
-        .status
-        .code()
-        .unwrap_or_else(|| -out.status.signal().unwrap_or(0));
-    (
-        code,
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 /// The `error:` lines of stderr.
 fn error_lines(stderr: &str) -> Vec<&str> {
     stderr.lines().filter(|l| l.starts_with("error:")).collect()
@@ -780,7 +731,7 @@ fn cli_settings_never_panic() {
                     let mut rng = Rng::new(1_000_000 + case);
                     let args = random_solve_args(&mut rng);
                     let t = std::time::Instant::now();
-                    let (code, out, err) = miprad(&args, &[], None);
+                    let (code, out, err) = miprad(&args);
                     let secs = t.elapsed().as_secs_f64();
                     results
                         .lock()
@@ -844,7 +795,7 @@ fn cli_parse_errors_exit_1() {
     ] {
         let mut args = vec!["solve".to_string(), cornell()];
         args.extend(bad.iter().map(|s| s.to_string()));
-        let (code, _, err) = miprad(&args, &[], None);
+        let (code, _, err) = miprad(&args);
         assert_eq!(code, 1, "{bad:?}: {err}");
         assert_eq!(error_lines(&err).len(), 1, "{bad:?}: {err}");
     }
@@ -855,7 +806,7 @@ fn cli_parse_errors_exit_1() {
 
 /// A solve that must fail with one `error:` line containing every `needle`, leaving no report.
 fn assert_clean_failure(args: &[String], env: &[(&str, &str)], needles: &[&str], report: &Path) {
-    let (code, _, err) = miprad(args, env, None);
+    let (code, _, err) = Miprad::new().args(args).envs(env).output();
     assert_eq!(code, 1, "{args:?}: {err}");
     let errors = error_lines(&err);
     assert_eq!(errors.len(), 1, "{err}");
@@ -911,7 +862,7 @@ fn device_faults_are_clear_errors_with_no_report() {
         &report,
     );
     // And a successful solve does write it (the check above is not vacuous).
-    let (code, _, err) = miprad(&solve(&[]), &[], None);
+    let (code, _, err) = miprad(&solve(&[]));
     assert_eq!(code, 0, "{err}");
     assert!(report.exists());
     let _ = std::fs::remove_dir_all(&dir);
@@ -944,7 +895,7 @@ fn oom_sweep() -> Vec<(u64, i32, String, bool)> {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        let (code, _, err) = miprad(&args, &[], Some(kb));
+        let (code, _, err) = Miprad::new().args(&args).memory_limit_kb(kb).output();
         let first = err
             .lines()
             .find(|l| !l.starts_with("warning:"))

@@ -2,23 +2,12 @@
 //! recognisable cause; the shipped scenes load, face the right way and have the patch counts
 //! the paper's scenes have.
 
+mod common;
+
+use common::*;
 use glam::DVec3;
 use miprad::scene::{Polygon, Scene};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-/// A fresh directory under the system temp dir.
-fn temp_dir(name: &str) -> PathBuf {
-    static COUNT: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "miprad-loader-{}-{}-{name}",
-        std::process::id(),
-        COUNT.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Writes `files` (name, contents) into a fresh directory; returns the path of the first.
 fn write(name: &str, files: &[(&str, &[u8])]) -> PathBuf {

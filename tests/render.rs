@@ -17,14 +17,6 @@ use miprad::Error;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-/// A fresh empty directory for one test.
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("miprad-render-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
-}
-
 fn files_in(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .expect("readable dir")
@@ -466,7 +458,7 @@ fn bad_output_paths_fail_cleanly_and_leave_no_file() {
 }
 
 fn cornell_or_temp(dir: &Path) -> PathBuf {
-    let cornell = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell/cornell.obj");
+    let cornell = PathBuf::from(cornell());
     if cornell.exists() {
         return cornell;
     }
@@ -489,7 +481,7 @@ fn render_command_writes_the_image_and_the_progressive_series() {
     let scene = cornell_or_temp(&dir);
     let out = dir.join("cornell.png");
     let report = dir.join("report.json");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_miprad"))
+    let (code, stdout, stderr) = Miprad::new()
         .arg("render")
         .arg(&scene)
         .arg("-o")
@@ -508,11 +500,8 @@ fn render_command_writes_the_image_and_the_progressive_series() {
         ])
         .arg("--report")
         .arg(&report)
-        .output()
-        .expect("run miprad");
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(run.status.success(), "exit {:?}: {stderr}", run.status);
-    let stdout = String::from_utf8_lossy(&run.stdout);
+        .output();
+    assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains(&out.display().to_string()), "{stdout}");
     for p in [
         dir.join("cornell-0001.png"),
@@ -540,7 +529,7 @@ fn render_command_writes_the_image_and_the_progressive_series() {
 
     // The plain form the issue names, without the extras.
     let plain = dir.join("plain.png");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_miprad"))
+    let (code, _, stderr) = Miprad::new()
         .arg("render")
         .arg(&scene)
         .arg("-o")
@@ -554,13 +543,8 @@ fn render_command_writes_the_image_and_the_progressive_series() {
             "64",
             "--validate",
         ])
-        .output()
-        .expect("run miprad");
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+        .output();
+    assert_eq!(code, 0, "{stderr}");
     assert!(plain.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -570,15 +554,13 @@ fn render_command_refuses_a_bad_output_before_any_work() {
     let dir = temp_dir("cli-bad");
     // The scene does not exist either: the output is checked first.
     for out in [dir.join("x.bmp"), dir.join("missing").join("x.png")] {
-        let run = std::process::Command::new(env!("CARGO_BIN_EXE_miprad"))
+        let (code, _, stderr) = Miprad::new()
             .arg("render")
             .arg(dir.join("no-such-scene.obj"))
             .arg("-o")
             .arg(&out)
-            .output()
-            .expect("run miprad");
-        let stderr = String::from_utf8_lossy(&run.stderr);
-        assert_eq!(run.status.code(), Some(1), "{stderr}");
+            .output();
+        assert_eq!(code, 1, "{stderr}");
         assert_eq!(stderr.lines().count(), 1, "{stderr}");
         assert!(stderr.starts_with("error: output "), "{stderr}");
         assert!(!stderr.contains("no-such-scene"), "{stderr}");

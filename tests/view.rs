@@ -10,22 +10,14 @@
 //! into the swapchain unchanged (a byte copy into a 24-bit TrueColor visual), so the
 //! capture must equal the screenshot exactly.
 
+mod common;
+
+use common::*;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-
-fn cornell() -> String {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cornell/cornell.obj").to_string()
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("miprad-view-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
-}
 
 fn installed(tool: &str) -> bool {
     Command::new("which")
@@ -108,22 +100,6 @@ impl Drop for Xvfb {
     }
 }
 
-/// Runs miprad to completion and returns (exit code, stdout, stderr).
-fn miprad(args: &[&str], display: Option<&str>) -> (i32, String, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_miprad"));
-    cmd.args(args).env_remove("WAYLAND_DISPLAY");
-    match display {
-        Some(d) => cmd.env("DISPLAY", d),
-        None => cmd.env_remove("DISPLAY"),
-    };
-    let out = cmd.output().expect("run miprad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 /// An 8-bit RGB image.
 struct Rgb8 {
     width: u32,
@@ -192,7 +168,10 @@ fn compare(a: &Rgb8, b: &Rgb8) -> (u8, usize) {
 #[test]
 fn view_without_a_display_is_one_error_line() {
     for display in [None, Some(":4097")] {
-        let (code, _, err) = miprad(&["view", &cornell(), "--shots", "1"], display);
+        let (code, _, err) = Miprad::new()
+            .args(["view", &cornell(), "--shots", "1"])
+            .display(display)
+            .output();
         assert_eq!(code, 1, "{err}");
         let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
         assert_eq!(errors.len(), 1, "{err}");
@@ -228,7 +207,7 @@ fn view_screenshot_matches_render_and_the_x_window() {
     let shot_s = shot.to_string_lossy().into_owned();
     args.extend(["--screenshot", &shot_s]);
     args.extend(size);
-    let (code, out, err) = miprad(&args, Some(&x.display));
+    let (code, out, err) = Miprad::new().args(&args).display(Some(&x.display)).output();
     assert_eq!(code, 0, "view failed:\n{out}\n{err}");
     assert!(out.contains("screenshot after 8 shots"), "{out}");
     let rendered_s = rendered.to_string_lossy().into_owned();
@@ -242,7 +221,7 @@ fn view_screenshot_matches_render_and_the_x_window() {
         &rendered_s,
     ];
     args.extend(size);
-    let (code, out, err) = miprad(&args, Some(&x.display));
+    let (code, out, err) = Miprad::new().args(&args).display(Some(&x.display)).output();
     assert_eq!(code, 0, "render failed:\n{out}\n{err}");
     let (view_img, render_img) = (read_png(&shot), read_png(&rendered));
     assert_eq!((view_img.width, view_img.height), (256, 256));
@@ -278,10 +257,10 @@ fn view_screenshot_matches_render_and_the_x_window() {
         &live_s,
     ];
     args.extend(size);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_miprad"))
+    let mut child = Miprad::new()
         .args(&args)
-        .env("DISPLAY", &x.display)
-        .env_remove("WAYLAND_DISPLAY")
+        .display(Some(&x.display))
+        .command()
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

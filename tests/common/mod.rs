@@ -1,10 +1,19 @@
-//! Helpers shared by the GPU tests: small scenes built in code, a validated device, and (in
-//! `solving`) solving and shooting for the stability tests. Each test file uses a part of them.
+//! Helpers shared by the integration tests: small scenes built in code and a validated device
+//! (here), solving and shooting for the stability tests (`solving`), temporary directories and
+//! the shipped scene's path (`paths`), and the `miprad` binary as a user runs it (`binary`).
+//! Each test file uses a part of them.
 #![allow(dead_code)]
 
+mod binary;
+mod paths;
 mod solving;
 
-#[allow(unused_imports)] // not every test file uses every part
+// Not every test file uses every part.
+#[allow(unused_imports)]
+pub use binary::*;
+#[allow(unused_imports)]
+pub use paths::*;
+#[allow(unused_imports)]
 pub use solving::*;
 
 use glam::DVec3;
