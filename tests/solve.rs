@@ -3,19 +3,13 @@
 mod common;
 
 use common::*;
-use miprad::radiosity::decode::{Decoder, Variant};
+use miprad::radiosity::decode::Variant;
 use miprad::radiosity::formfactor::{closed_form, point_to_polygon};
-use miprad::radiosity::hemicube::{Hemicube, Shot};
+use miprad::radiosity::hemicube::Hemicube;
 use miprad::radiosity::hierarchy::Hierarchy;
 use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::{SolveSettings, Solver};
 use miprad::scene::Scene;
-
-fn settings(scene: &Scene, variant: Variant) -> SolveSettings {
-    let mut s = SolveSettings::for_scene(scene);
-    s.variant = variant;
-    s
-}
 
 fn receiver_mean(scene: &Scene, settings: &SolveSettings) -> f64 {
     let gpu = gpu();
@@ -142,36 +136,12 @@ fn power_identity_holds_at_every_shot() {
 fn check_twin(scene: &Scene, shooter: usize, max_abs: f64, max_rel: f64) -> usize {
     let s = settings(scene, Variant::Analytic);
     let gpu = gpu();
-    let hierarchy = Hierarchy::new(scene, &s.hierarchy).unwrap();
-    let mut hemicube = miprad::run::hemicube_for(&gpu, scene, &hierarchy, &s).unwrap();
-    let poly = &scene.polygons[shooter];
-    let corners = poly.corners;
-    let shot = Shot {
-        polygon: shooter,
-        node: NodeId::ROOT,
-        corners,
-        centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
-        normal: poly.normal,
-        tangent: corners[1] - corners[0],
-        res: 128,
-        area: poly.area,
-    };
-    let mut decoder = Decoder::new(&hierarchy).unwrap();
-    let mut links = Vec::new();
-    let readback = hemicube.render(&shot).unwrap();
-    let stats = decoder.decode(
-        &readback,
-        &shot,
-        &hierarchy,
-        scene,
-        Variant::Analytic,
-        &mut links,
-    );
-    assert_eq!(stats.invalid, 0);
+    let shot = root_shot(scene, shooter, 128);
+    let (_, links) = render_links(&gpu, scene, &s, &shot);
     // Fill-ins of split nodes carry the twin's value already: compare the shader's values only.
     for l in links.iter().filter(|l| !l.fill_in) {
         let p = &scene.polygons[l.polygon];
-        let twin = point_to_polygon(l.node.centre(p), p.normal, &corners).max(0.0);
+        let twin = point_to_polygon(l.node.centre(p), p.normal, &shot.corners).max(0.0);
         let err = (l.analytic_ff - twin).abs();
         assert!(
             err <= max_abs || err <= max_rel * twin,
@@ -216,16 +186,7 @@ fn ids_decode_exactly() {
     let poly = &scene.polygons[0];
     let c = poly.corners;
     let res = 128u32;
-    let shot = Shot {
-        polygon: 0,
-        node: NodeId::ROOT,
-        corners: c,
-        centre: 0.25 * (c[0] + c[1] + c[2] + c[3]),
-        normal: poly.normal,
-        tangent: c[1] - c[0],
-        res,
-        area: poly.area,
-    };
+    let shot = root_shot(&scene, 0, res);
     let readback = hemicube.render(&shot).unwrap();
     // The top face: right = tangent (+y here), up (row 0) = +bitangent = n x t.
     let n = poly.normal;
@@ -297,11 +258,7 @@ fn the_same_scene_at_1e_minus_3_and_1e4_units_gives_the_same_radiosity() {
     let s = settings(&base, Variant::HybridClamp);
     let reference = receiver_mean(&base, &s);
     for scale in [1e-3, 1e4] {
-        let mut scene = base.clone();
-        for p in &mut scene.polygons {
-            let c = p.corners.map(|c| c * scale);
-            *p = miprad::scene::Polygon::new(&c, p.reflectance, p.emission, p.object);
-        }
+        let scene = scaled_scene(&base, scale);
         let b = receiver_mean(&scene, &settings(&scene, Variant::HybridClamp));
         assert!(
             (b / reference - 1.0).abs() < 1e-4,
