@@ -1,4 +1,4 @@
-//! Bad input at scale (issue 6): a seeded generator of mutated OBJ/MTL/camera files fed to
+//! Bad input at scale: a seeded generator of mutated OBJ/MTL/camera files fed to
 //! `Scene::load`, and random values of the solve settings fed to the `miprad` binary, plus
 //! the device faults a user can meet (no device, a hemicube too large for the device, out of
 //! memory). No dependency: an xorshift generator with fixed seeds, so every case is

@@ -527,7 +527,7 @@ fn render_command_writes_the_image_and_the_progressive_series() {
         "the report says the ambient term is on"
     );
 
-    // The plain form the issue names, without the extras.
+    // The plain form, `render SCENE -o OUT` with only the shots, size and validation.
     let plain = dir.join("plain.png");
     let (code, _, stderr) = Miprad::new()
         .arg("render")

@@ -1,4 +1,5 @@
-//! Whole solves on lavapipe with the validation layer, against the closed forms of ORACLES.md.
+//! Whole solves on lavapipe with the validation layer, against the closed forms in
+//! docs/method.md.
 
 mod common;
 
@@ -89,7 +90,7 @@ fn closed_box_of_uniform_emission_has_b_equal_two_everywhere() {
     assert_clean(&gpu);
 }
 
-// The power identity of ORACLES at every shot: sum A B + rho/(1-rho) sum A dB stays equal to
+// The power identity at every shot: sum A B + rho/(1-rho) sum A dB stays equal to
 // sum A E / (1 - rho) in a closed scene of uniform rho, up to the form factors' sum error per
 // shot (each shot moves power with form factors summing to 1 +- a few 1e-3).
 #[test]
