@@ -68,21 +68,7 @@ fn adversarial() -> Vec<(String, Scene, usize)> {
         ),
         (
             "horizon: wall crossing the floor's plane".into(),
-            {
-                let floor = quad(
-                    [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
-                    0.0,
-                    1.0,
-                    0,
-                );
-                let wall = quad(
-                    [[0., 0., -0.3], [0., 0., 0.7], [1., 0., 0.7], [1., 0., -0.3]],
-                    0.5,
-                    0.0,
-                    1,
-                );
-                Scene::from_polygons("horizon", vec![floor, wall], vec!["e".into(), "r".into()])
-            },
+            wall_crossing_the_horizon(),
             0,
         ),
         (

@@ -134,23 +134,7 @@ fn thin_strips_along_a_contact_edge() {
 // is decided by its centre: an O(h) error, h = 1/128 of the scene (measured below).
 #[test]
 fn a_receiver_crossing_the_shooters_horizon_receives_only_above_it() {
-    let floor = quad(
-        [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
-        0.0,
-        1.0,
-        0,
-    );
-    let wall = quad(
-        [[0., 0., -0.3], [0., 0., 0.7], [1., 0., 0.7], [1., 0., -0.3]],
-        0.5,
-        0.0,
-        1,
-    );
-    let scene = Scene::from_polygons(
-        "horizon",
-        vec![floor, wall],
-        vec!["emitter".into(), "receiver".into()],
-    );
+    let scene = wall_crossing_the_horizon();
     let gpu = gpu();
     let exact = 0.5 * closed_form::perpendicular_rectangles(1.0, 0.7, 1.0) * 0.7;
     let s = settings(&scene, Variant::HybridClamp);

@@ -175,6 +175,28 @@ pub fn wall_over_long_floor(l: f64) -> Scene {
     )
 }
 
+/// The unit floor z = 0 emitting upwards (rho 0) and a unit wall y = 0 facing +y (rho 0.5)
+/// that runs from z = -0.3 to z = 0.7, across the floor's horizon.
+pub fn wall_crossing_the_horizon() -> Scene {
+    let floor = quad(
+        [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+        0.0,
+        1.0,
+        0,
+    );
+    let wall = quad(
+        [[0., 0., -0.3], [0., 0., 0.7], [1., 0., 0.7], [1., 0., -0.3]],
+        0.5,
+        0.0,
+        1,
+    );
+    Scene::from_polygons(
+        "horizon",
+        vec![floor, wall],
+        vec!["emitter".into(), "receiver".into()],
+    )
+}
+
 /// A square of side `a` centred at `c`, in the plane z = c.z, facing +z (`up`) or -z.
 pub fn square(c: [f64; 3], a: f64, up: bool, rho: f64, e: f64, object: usize) -> Polygon {
     let h = 0.5 * a;
