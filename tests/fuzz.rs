@@ -375,18 +375,6 @@ fn rng_pick_index(rng: &mut Rng) -> &'static str {
 enum Outcome {
     Loaded,
     Failed(String),
-    /// Loaded a face whose area underflows (see `underflowing_face_is_rejected`).
-    KnownBug,
-}
-
-/// The known loader bug: a face whose coordinates are so small (< ~1e-154) that its area
-/// underflows to 0 passes the zero-area test (`0 < 1e-12 * L^2` is false once `L^2`
-/// underflows too) and loads with area 0 and a NaN normal.
-fn underflow_bug(scene: &Scene) -> bool {
-    scene.polygons.iter().any(|p| {
-        let tiny = p.corners.iter().all(|c| c.abs().max_element() < 1e-140);
-        tiny && (p.area == 0.0 || !p.normal.is_finite())
-    })
 }
 
 /// Checks a loaded scene against the loader's promises; returns the first broken one.
@@ -465,9 +453,6 @@ fn run_case(case: u64, dir: &Path) -> Result<(Outcome, Vec<&'static str>), Strin
         Err(_) => return Err(format!("case {case}: panicked ({kinds:?})")),
         Ok(Ok(scene)) => {
             if let Some(b) = broken_promise(&scene) {
-                if underflow_bug(&scene) {
-                    return Ok((Outcome::KnownBug, kinds));
-                }
                 return Err(format!("case {case}: loaded but {b} ({kinds:?})"));
             }
             Outcome::Loaded
@@ -511,7 +496,7 @@ const LOADER_CASES: u64 = 5_000;
 #[test]
 fn the_loader_survives_5000_mutated_scenes() {
     let dir = temp_dir("loader");
-    let (mut loaded, mut failed, mut known) = (0usize, 0usize, 0usize);
+    let (mut loaded, mut failed) = (0usize, 0usize);
     let mut broken = Vec::new();
     let mut categories: std::collections::BTreeMap<String, usize> = Default::default();
     let mut kinds: std::collections::BTreeMap<&str, usize> = Default::default();
@@ -526,7 +511,6 @@ fn the_loader_survives_5000_mutated_scenes() {
                 }
                 match outcome {
                     Outcome::Loaded => loaded += 1,
-                    Outcome::KnownBug => known += 1,
                     Outcome::Failed(msg) => {
                         failed += 1;
                         *categories.entry(category(&msg)).or_default() += 1;
@@ -538,7 +522,7 @@ fn the_loader_survives_5000_mutated_scenes() {
     }
     std::panic::set_hook(hook);
     eprintln!(
-        "| loader fuzz | {LOADER_CASES} cases | {loaded} loaded, {failed} clear errors, {known} the known underflow bug, {} broken |",
+        "| loader fuzz | {LOADER_CASES} cases | {loaded} loaded, {failed} clear errors, {} broken |",
         broken.len()
     );
     eprintln!("mutations applied: {kinds:?}");
