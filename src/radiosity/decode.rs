@@ -8,7 +8,7 @@
 //!   distance, and neighbouring 2x2 pixel blocks may sample adjacent levels), the descendants
 //!   keep their links and the coarse node's pixels go to the rest of its area ("finest wins";
 //!   a first "coarsest wins" version let a far, coarse node stand for the near floor under a
-//!   light: tests/stability.rs `a_light_close_over_a_huge_floor`);
+//!   light: tests/lights.rs `a_light_close_over_a_huge_floor`);
 //! - a node is partially occluded when a same-level neighbour in its polygon faces the shooter
 //!   but neither it, nor an ancestor, nor a descendant was seen.
 //!
