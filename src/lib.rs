@@ -18,10 +18,6 @@ pub mod radiosity;
 pub mod reference;
 pub mod render;
 pub mod session;
-/// Transitional alias while the tests move to [`session`].
-pub mod run {
-    pub use crate::session::*;
-}
 pub mod scene;
 pub mod vk;
 

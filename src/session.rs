@@ -114,6 +114,11 @@ impl<'s> Session<'s> {
         self.solver.run(progress)
     }
 
+    /// The solver, for a caller that takes over its hierarchy.
+    pub fn into_solver(self) -> Solver<'s, VkHemicube> {
+        self.solver
+    }
+
     /// Levels of the ID texture the hemicube pass allocated.
     pub fn texture_levels(&self) -> u8 {
         self.solver.hemicube().texture_levels()

@@ -1,21 +1,16 @@
-//! Whole solves on lavapipe with the validation layer, against the closed forms of ORACLES.md.
+//! Whole solves on lavapipe with the validation layer, against the closed forms in
+//! docs/method.md.
 
 mod common;
 
 use common::*;
-use miprad::radiosity::decode::{Decoder, Variant};
+use miprad::radiosity::decode::Variant;
 use miprad::radiosity::formfactor::{closed_form, point_to_polygon};
-use miprad::radiosity::hemicube::{Hemicube, Shot};
+use miprad::radiosity::hemicube::Hemicube;
 use miprad::session::Session;
 use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
-
-fn settings(scene: &Scene, variant: Variant) -> SolveSettings {
-    let mut s = SolveSettings::for_scene(scene);
-    s.variant = variant;
-    s
-}
 
 fn receiver_mean(scene: &Scene, settings: &SolveSettings) -> f64 {
     let gpu = gpu();
@@ -95,7 +90,7 @@ fn closed_box_of_uniform_emission_has_b_equal_two_everywhere() {
     assert_clean(&gpu);
 }
 
-// The power identity of ORACLES at every shot: sum A B + rho/(1-rho) sum A dB stays equal to
+// The power identity at every shot: sum A B + rho/(1-rho) sum A dB stays equal to
 // sum A E / (1 - rho) in a closed scene of uniform rho, up to the form factors' sum error per
 // shot (each shot moves power with form factors summing to 1 +- a few 1e-3).
 #[test]
@@ -141,27 +136,12 @@ fn power_identity_holds_at_every_shot() {
 fn check_twin(scene: &Scene, shooter: usize, max_abs: f64, max_rel: f64) -> usize {
     let s = settings(scene, Variant::Analytic);
     let gpu = gpu();
-    let mut session = Session::new(&gpu, scene, &s).unwrap();
-    let (hemicube, hierarchy) = session.solver.hemicube_and_hierarchy();
-    let poly = &scene.polygons[shooter];
-    let corners = poly.corners;
-    let shot = Shot::of_node(shooter, poly, NodeId::ROOT, poly.area, 128);
-    let mut decoder = Decoder::new(hierarchy).unwrap();
-    let mut links = Vec::new();
-    let readback = hemicube.render(&shot).unwrap();
-    let stats = decoder.decode(
-        &readback,
-        &shot,
-        hierarchy,
-        scene,
-        Variant::Analytic,
-        &mut links,
-    );
-    assert_eq!(stats.invalid, 0);
+    let shot = root_shot(scene, shooter, 128);
+    let (_, links) = render_links(&gpu, scene, &s, &shot);
     // Fill-ins of split nodes carry the twin's value already: compare the shader's values only.
     for l in links.iter().filter(|l| !l.fill_in) {
         let p = &scene.polygons[l.polygon];
-        let twin = point_to_polygon(l.node.centre(p), p.normal, &corners).max(0.0);
+        let twin = point_to_polygon(l.node.centre(p), p.normal, &shot.corners).max(0.0);
         let err = (l.analytic_ff - twin).abs();
         assert!(
             err <= max_abs || err <= max_rel * twin,
@@ -202,11 +182,11 @@ fn ids_decode_exactly() {
     let s = settings(&scene, Variant::Analytic);
     let gpu = gpu();
     let mut session = Session::new(&gpu, &scene, &s).unwrap();
-    let (hemicube, hierarchy) = session.solver.hemicube_and_hierarchy();
+    let hemicube = session.solver.hemicube_mut();
     let poly = &scene.polygons[0];
     let c = poly.corners;
     let res = 128u32;
-    let shot = Shot::of_node(0, poly, NodeId::ROOT, poly.area, res);
+    let shot = root_shot(&scene, 0, res);
     let readback = hemicube.render(&shot).unwrap();
     // The top face: right = tangent (+y here), up (row 0) = +bitangent = n x t.
     let n = poly.normal;
@@ -278,11 +258,7 @@ fn the_same_scene_at_1e_minus_3_and_1e4_units_gives_the_same_radiosity() {
     let s = settings(&base, Variant::HybridClamp);
     let reference = receiver_mean(&base, &s);
     for scale in [1e-3, 1e4] {
-        let mut scene = base.clone();
-        for p in &mut scene.polygons {
-            let c = p.corners.map(|c| c * scale);
-            *p = miprad::scene::Polygon::new(&c, p.reflectance, p.emission, p.object);
-        }
+        let scene = scaled_scene(&base, scale);
         let b = receiver_mean(&scene, &settings(&scene, Variant::HybridClamp));
         assert!(
             (b / reference - 1.0).abs() < 1e-4,

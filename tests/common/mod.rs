@@ -1,5 +1,20 @@
-//! Helpers shared by the GPU tests: small scenes built in code and a validated device.
+//! Helpers shared by the integration tests: small scenes built in code and a validated device
+//! (here), solving and shooting for the stability tests (`solving`), temporary directories and
+//! the shipped scene's path (`paths`), and the `miprad` binary as a user runs it (`binary`).
+//! Each test file uses a part of them.
 #![allow(dead_code)]
+
+mod binary;
+mod paths;
+mod solving;
+
+// Not every test file uses every part.
+#[allow(unused_imports)]
+pub use binary::*;
+#[allow(unused_imports)]
+pub use paths::*;
+#[allow(unused_imports)]
+pub use solving::*;
 
 use glam::DVec3;
 use miprad::scene::{Polygon, Scene};
@@ -7,7 +22,7 @@ use miprad::vk::{Gpu, GpuDesc};
 
 /// A device with the validation layer on; tests fail on any of its messages.
 pub fn gpu() -> Gpu {
-    miprad::run::open_gpu(&GpuDesc {
+    miprad::session::open_gpu(&GpuDesc {
         validate: true,
         device_name: None,
     })
@@ -124,4 +139,76 @@ pub fn random_quads(count: usize, rnd: &mut impl FnMut() -> f64) -> Scene {
         names.push(format!("q{i}"));
     }
     Scene::from_polygons("random", polys, names)
+}
+
+/// `scene` with every corner multiplied by `k`.
+pub fn scaled_scene(scene: &Scene, k: f64) -> Scene {
+    let mut out = scene.clone();
+    for p in &mut out.polygons {
+        let c: Vec<DVec3> = p.corners[..p.sides as usize]
+            .iter()
+            .map(|c| *c * k)
+            .collect();
+        *p = Polygon::new(&c, p.reflectance, p.emission, p.object);
+    }
+    out
+}
+
+/// A unit wall (emitter, x = 0, facing +x) over a floor `l` long and 1 wide.
+pub fn wall_over_long_floor(l: f64) -> Scene {
+    let wall = quad(
+        [[0., 0., 0.], [0., 1., 0.], [0., 1., 1.], [0., 0., 1.]],
+        0.0,
+        1.0,
+        0,
+    );
+    let floor = quad(
+        [[0., 0., 0.], [l, 0., 0.], [l, 1., 0.], [0., 1., 0.]],
+        0.5,
+        0.0,
+        1,
+    );
+    Scene::from_polygons(
+        "grazing",
+        vec![wall, floor],
+        vec!["emitter".into(), "receiver".into()],
+    )
+}
+
+/// The unit floor z = 0 emitting upwards (rho 0) and a unit wall y = 0 facing +y (rho 0.5)
+/// that runs from z = -0.3 to z = 0.7, across the floor's horizon.
+pub fn wall_crossing_the_horizon() -> Scene {
+    let floor = quad(
+        [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+        0.0,
+        1.0,
+        0,
+    );
+    let wall = quad(
+        [[0., 0., -0.3], [0., 0., 0.7], [1., 0., 0.7], [1., 0., -0.3]],
+        0.5,
+        0.0,
+        1,
+    );
+    Scene::from_polygons(
+        "horizon",
+        vec![floor, wall],
+        vec!["emitter".into(), "receiver".into()],
+    )
+}
+
+/// A square of side `a` centred at `c`, in the plane z = c.z, facing +z (`up`) or -z.
+pub fn square(c: [f64; 3], a: f64, up: bool, rho: f64, e: f64, object: usize) -> Polygon {
+    let h = 0.5 * a;
+    let [x, y, z] = c;
+    let mut q = [
+        [x - h, y - h, z],
+        [x + h, y - h, z],
+        [x + h, y + h, z],
+        [x - h, y + h, z],
+    ];
+    if !up {
+        q.swap(1, 3);
+    }
+    quad(q, rho, e, object)
 }
