@@ -91,7 +91,7 @@ fn tiny_sweep_writes_csv_pareto_and_svg() {
     assert_clean(&gpu);
     assert_eq!(calls, (0..=4).map(|d| (d, 4)).collect::<Vec<_>>());
 
-    // The CSV: the columns first, one row per checkpoint, every field present.
+    // The CSV: the core columns first, one row per checkpoint, every field present.
     let csv = std::fs::read_to_string(out.join("results.csv")).expect("results.csv");
     let mut lines = csv.lines();
     let header = lines.next().expect("header");

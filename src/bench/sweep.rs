@@ -1,0 +1,392 @@
+//! What to sweep, one configuration's solve with its checkpoints, and the whole sweep.
+
+use super::{
+    csv, lit_error, markdown, pareto_front, solution_error, svg, BenchSummary, Checkpoint, Measure,
+    Measured, ReferenceInfo,
+};
+use crate::error::{Error, Result};
+use crate::radiosity::decode::Variant;
+use crate::radiosity::formfactor::AcosMode;
+use crate::radiosity::hemicube::{Hemicube, Shot};
+use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings};
+use crate::radiosity::node::NodeId;
+use crate::radiosity::report::write_atomic;
+use crate::radiosity::solver::{SolveSettings, Solver};
+use crate::reference::{self, Reference, ReferenceSettings};
+use crate::scene::{Rgb, Scene};
+use crate::vk::Gpu;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// The default reference keeps at most this many patches (form factors cost `patches^2`).
+pub const REFERENCE_PATCH_BUDGET: usize = 4096;
+
+/// One point of the sweep: the settings that differ between configurations.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Config {
+    pub variant: Variant,
+    /// Largest hemicube resolution (`--hemicube`); the strongest shooter gets it.
+    pub max_res: u32,
+    /// Smallest hemicube resolution (`--hemicube-min`).
+    pub min_res: u32,
+    pub lod_bias: f32,
+    pub acos: AcosMode,
+}
+
+/// `exact` or `table`, as the CLI spells it.
+pub fn acos_name(a: AcosMode) -> &'static str {
+    match a {
+        AcosMode::Exact => "exact",
+        AcosMode::Table => "table",
+    }
+}
+
+impl Config {
+    /// A sweep point with `min_res = max_res / 4` (the CLI's default ratio, 256/64), so every
+    /// resolution keeps the same range of per-shot resolutions below it.
+    pub fn new(variant: Variant, max_res: u32, lod_bias: f32, acos: AcosMode) -> Config {
+        let min_res = ((max_res / 4).max(8) & !1).min(max_res);
+        Config {
+            variant,
+            max_res,
+            min_res,
+            lod_bias,
+            acos,
+        }
+    }
+
+    /// `hybrid-clamp R256 bias 1.5 table`.
+    pub fn label(&self) -> String {
+        format!(
+            "{} R{} bias {}{}",
+            self.variant.name(),
+            self.max_res,
+            self.lod_bias,
+            if self.acos == AcosMode::Table {
+                " table"
+            } else {
+                ""
+            }
+        )
+    }
+
+    /// `base` with this configuration's settings.
+    pub fn settings(&self, base: &SolveSettings) -> SolveSettings {
+        let mut s = base.clone();
+        s.variant = self.variant;
+        s.max_res = self.max_res;
+        s.min_res = self.min_res;
+        s.lod_bias = self.lod_bias;
+        s.acos = self.acos;
+        s
+    }
+}
+
+/// What to sweep and where to write.
+#[derive(Clone, Debug)]
+pub struct BenchSettings {
+    /// The CI-sized sweep (informational once `configs` and `checkpoints` are filled).
+    pub quick: bool,
+    /// Where `results.csv`, `pareto.md` and `error_vs_time.svg` go (created if missing).
+    pub out_dir: PathBuf,
+    pub reference: ReferenceSettings,
+    /// Where the reference is cached (see [`reference::solve_cached`]).
+    pub cache_dir: PathBuf,
+    pub configs: Vec<Config>,
+    /// Shot counts at which the error is measured, ascending; the last is the shot cap.
+    pub checkpoints: Vec<usize>,
+    /// A configuration also stops (with a checkpoint) once its unshot power is at most this
+    /// fraction of the emitted power.
+    pub until: f64,
+    /// Render and discard one hemicube per configuration before its first shot.
+    pub warm_up: bool,
+    /// The hierarchy of every configuration; `None`: [`HierarchySettings::for_scene`].
+    pub hierarchy: Option<HierarchySettings>,
+}
+
+impl BenchSettings {
+    /// The standard sweep ([`BenchSettings::sweep`]) on `scene`, checkpoints at powers of two
+    /// up to 4096 shots (quick: 256), stopping at unshot 1e-3 of emitted (quick: 1e-2); the
+    /// reference from [`BenchSettings::default_reference`].
+    pub fn new(scene: &Scene, quick: bool, out_dir: PathBuf, cache_dir: PathBuf) -> BenchSettings {
+        let cap = if quick { 256 } else { 4096 };
+        BenchSettings {
+            quick,
+            out_dir,
+            reference: BenchSettings::default_reference(scene, quick),
+            cache_dir,
+            configs: BenchSettings::sweep(quick),
+            checkpoints: powers_of_two(cap),
+            until: if quick { 1e-2 } else { 1e-3 },
+            warm_up: true,
+            hierarchy: None,
+        }
+    }
+
+    /// The finest level up to 4 (quick: 3) whose patches stay within
+    /// [`REFERENCE_PATCH_BUDGET`], with 256 visibility rays per pair (quick: 128), receivers
+    /// averaged over 2^(5 - level) squared points (at most 8 x 8): on the Cornell box level 4
+    /// with 2 x 2 points.
+    pub fn default_reference(scene: &Scene, quick: bool) -> ReferenceSettings {
+        let n = scene.polygons.len().max(1);
+        let top = if quick { 3 } else { 4 };
+        let level = (0..=top)
+            .rev()
+            .find(|&l| n << (2 * l) <= REFERENCE_PATCH_BUDGET)
+            .unwrap_or(0);
+        ReferenceSettings {
+            level,
+            rays: if quick { 128 } else { 256 },
+            // Receivers valued as means over 2^(5 - level) squared points: the quadrature of
+            // level 5 whatever the patch budget allows (centre values left patches under the
+            // Cornell blocks dark and made the room's level-1 floor half as bright as its mean).
+            receiver_points: 1 << (5 - level.min(5)).min(3),
+            ..ReferenceSettings::default()
+        }
+    }
+
+    /// Every variant at every resolution (64, 128, 256; quick: 64, 128) and LOD bias (0, 0.5,
+    /// 1.5, 2.5; quick: 0.5, 1.5) with exact angles, plus hybrid-clamp with the acos table at
+    /// R = 128 and every bias (the table at one resolution only, to bound the sweep).
+    ///
+    /// The biases: 0.5 is the solver's default (it turns nearest-mip rounding into a floor, so
+    /// no node falls between pixel centres); 0 shows the nodes lost without it; +1 is one level
+    /// coarser.
+    pub fn sweep(quick: bool) -> Vec<Config> {
+        let (res, bias): (&[u32], &[f32]) = if quick {
+            (&[64, 128], &[0.5, 1.5])
+        } else {
+            (&[64, 128, 256], &[0.0, 0.5, 1.5, 2.5])
+        };
+        let mut out = Vec::new();
+        for v in Variant::ALL {
+            for &r in res {
+                for &b in bias {
+                    out.push(Config::new(v, r, b, AcosMode::Exact));
+                }
+            }
+        }
+        for &b in bias {
+            out.push(Config::new(Variant::HybridClamp, 128, b, AcosMode::Table));
+        }
+        out
+    }
+
+    /// The shot cap: the last checkpoint.
+    pub fn max_shots(&self) -> usize {
+        self.checkpoints.last().copied().unwrap_or(1)
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.configs.is_empty() {
+            return Err(Error::setting("bench", "the sweep has no configurations"));
+        }
+        if self.checkpoints.is_empty()
+            || self.checkpoints[0] == 0
+            || self.checkpoints.windows(2).any(|w| w[0] >= w[1])
+        {
+            return Err(Error::setting(
+                "max-shots",
+                format!(
+                    "checkpoints {:?} must be positive and strictly ascending",
+                    self.checkpoints
+                ),
+            ));
+        }
+        if !(self.until.is_finite() && (0.0..1.0).contains(&self.until)) {
+            return Err(Error::setting(
+                "until",
+                format!("{} must be in [0, 1)", self.until),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// 1, 2, 4, ... up to `cap`, and `cap` itself.
+pub fn powers_of_two(cap: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = std::iter::successors(Some(1usize), |n| n.checked_mul(2))
+        .take_while(|&n| n <= cap)
+        .collect();
+    if cap > 0 && v.last() != Some(&cap) {
+        v.push(cap);
+    }
+    v
+}
+
+/// A shot from the strongest emitter's root at `res`, for the discarded warm-up render.
+fn warm_up_shot(scene: &Scene, res: u32) -> Option<Shot> {
+    let power = |e: &Rgb| e[0] + e[1] + e[2];
+    let (p, poly) = scene
+        .polygons
+        .iter()
+        .enumerate()
+        .filter(|(_, q)| q.is_emitter())
+        .max_by(|a, b| power(&a.1.emission).total_cmp(&power(&b.1.emission)))?;
+    let corners = NodeId::ROOT.corners(poly);
+    Some(Shot {
+        polygon: p,
+        node: NodeId::ROOT,
+        corners,
+        centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
+        normal: poly.normal,
+        tangent: poly.corners[1] - poly.corners[0],
+        res,
+        area: poly.area,
+    })
+}
+
+fn validation_error(gpu: &Gpu, during: &str) -> Result<()> {
+    let m = gpu.take_messages();
+    if gpu.validating() && !m.is_empty() {
+        return Err(Error::Vk {
+            call: "validation layer",
+            code: format!("{} message(s) during {during}, first: {}", m.len(), m[0]),
+        });
+    }
+    Ok(())
+}
+
+/// Solves one configuration, measuring the error at each of `checkpoints` (ascending shot
+/// counts; the last is the cap) and where the solve stops early (unshot at most `until`, or
+/// nothing left to shoot).
+pub fn measure(
+    gpu: &Gpu,
+    scene: &Scene,
+    settings: &SolveSettings,
+    reference: &Reference,
+    checkpoints: &[usize],
+    until: f64,
+    warm_up: bool,
+) -> Result<Measured> {
+    let cap = checkpoints.last().copied().unwrap_or(1).max(1);
+    let mut settings = settings.clone();
+    settings.shots = Some(cap);
+    settings.until = Some(until);
+    settings.validate()?;
+    let hierarchy = Hierarchy::new(scene, &settings.hierarchy)?;
+    let mut hemicube = crate::run::hemicube_for(gpu, scene, &hierarchy, &settings)?;
+    if warm_up {
+        if let Some(shot) = warm_up_shot(scene, settings.max_res) {
+            hemicube.render(&shot)?;
+        }
+    }
+    let mut solver = Solver::new(scene, hierarchy, hemicube, settings)?;
+    let mut out: Vec<Checkpoint> = Vec::new();
+    let mut next = 0;
+    loop {
+        let stepped = solver.step()?.is_some();
+        let shots = solver.history.len();
+        while next < checkpoints.len() && checkpoints[next] < shots {
+            next += 1;
+        }
+        let at_checkpoint = next < checkpoints.len() && checkpoints[next] == shots;
+        let finished = !stepped || shots >= cap || solver.unshot_fraction() <= until;
+        let recorded = out.last().is_some_and(|k| k.shots == shots);
+        if (at_checkpoint || finished) && !recorded {
+            let t = Instant::now();
+            solver.hierarchy.push_pull_all();
+            let finish_s = t.elapsed().as_secs_f64();
+            let error = solution_error(scene, reference, &solver.hierarchy);
+            let lit = lit_error(scene, reference, &solver.hierarchy, error.floor);
+            out.push(Checkpoint {
+                config: 0,
+                shots,
+                time_s: solver.times.total,
+                unshot_fraction: solver.unshot_fraction(),
+                error,
+                lit,
+                finish_s,
+            });
+        }
+        if finished {
+            break;
+        }
+    }
+    solver.hierarchy.push_pull_all();
+    Ok(Measured {
+        checkpoints: out,
+        hierarchy: solver.hierarchy,
+    })
+}
+
+/// Runs the sweep on `gpu` and writes the outputs; `progress(done, total)` after the reference
+/// (`done = 0`) and after every configuration (`total` configurations).
+pub fn run(
+    gpu: &Gpu,
+    scene: &Scene,
+    settings: &BenchSettings,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<BenchSummary> {
+    settings.validate()?;
+    let mut base = SolveSettings::for_scene(scene);
+    if let Some(h) = &settings.hierarchy {
+        base.hierarchy = h.clone();
+    }
+    for c in &settings.configs {
+        c.settings(&base).validate()?;
+    }
+    std::fs::create_dir_all(&settings.out_dir).map_err(|source| Error::Io {
+        path: settings.out_dir.clone(),
+        source,
+    })?;
+
+    let t = Instant::now();
+    let reference = reference::solve_cached(scene, &settings.reference, &settings.cache_dir)?;
+    let reference_s = t.elapsed().as_secs_f64();
+    let total = settings.configs.len();
+    progress(0, total);
+
+    let t = Instant::now();
+    let mut checkpoints = Vec::new();
+    for (i, c) in settings.configs.iter().enumerate() {
+        let m = measure(
+            gpu,
+            scene,
+            &c.settings(&base),
+            &reference,
+            &settings.checkpoints,
+            settings.until,
+            settings.warm_up,
+        )?;
+        validation_error(gpu, &c.label())?;
+        checkpoints.extend(
+            m.checkpoints
+                .into_iter()
+                .map(|k| Checkpoint { config: i, ..k }),
+        );
+        progress(i + 1, total);
+    }
+    let sweep_s = t.elapsed().as_secs_f64();
+
+    let mut summary = BenchSummary {
+        device: gpu.name.clone(),
+        scene: scene.name.clone(),
+        configs: settings.configs.clone(),
+        pareto: pareto_front(&checkpoints, Measure::All),
+        pareto_lit: pareto_front(&checkpoints, Measure::Lit),
+        checkpoints,
+        reference: ReferenceInfo {
+            settings: reference.settings.clone(),
+            error_estimate: reference.error_estimate,
+            stats: reference.stats.clone(),
+            time_s: reference_s,
+        },
+        sweep_s,
+        written: Vec::new(),
+        markdown: String::new(),
+    };
+    summary.markdown = markdown(&summary);
+    let files: [(&str, Vec<u8>); 3] = [
+        ("results.csv", csv(&summary).into_bytes()),
+        ("pareto.md", summary.markdown.clone().into_bytes()),
+        ("error_vs_time.svg", svg(&summary).into_bytes()),
+    ];
+    for (name, bytes) in files {
+        let path = settings.out_dir.join(name);
+        write_atomic(&path, &bytes)?;
+        summary.written.push(path);
+    }
+    Ok(summary)
+}
