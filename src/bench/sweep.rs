@@ -14,7 +14,7 @@ use crate::radiosity::report::write_atomic;
 use crate::radiosity::solver::{SolveSettings, Solver};
 use crate::reference::{self, Reference, ReferenceSettings};
 use crate::scene::{Rgb, Scene};
-use crate::vk::Gpu;
+use crate::vk::{hemicube::VkHemicube, Gpu};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -237,6 +237,29 @@ fn warm_up_shot(scene: &Scene, res: u32) -> Option<Shot> {
     })
 }
 
+// The device set-up of one configuration and the validation check after it repeat what
+// `crate::run::solve` does; they stay in these two small functions so that a set-up shared
+// with `run` can replace them in one place.
+
+/// A fresh [`Hierarchy`], hemicube pass and [`Solver`] for `settings`; with `warm_up`, one
+/// hemicube from the strongest emitter is rendered and discarded first (see [`crate::bench`]).
+fn new_solver<'s>(
+    gpu: &Gpu,
+    scene: &'s Scene,
+    settings: SolveSettings,
+    warm_up: bool,
+) -> Result<Solver<'s, VkHemicube>> {
+    let hierarchy = Hierarchy::new(scene, &settings.hierarchy)?;
+    let mut hemicube = crate::run::hemicube_for(gpu, scene, &hierarchy, &settings)?;
+    if warm_up {
+        if let Some(shot) = warm_up_shot(scene, settings.max_res) {
+            hemicube.render(&shot)?;
+        }
+    }
+    Solver::new(scene, hierarchy, hemicube, settings)
+}
+
+/// An error if the validation layer reported anything since the last call.
 fn validation_error(gpu: &Gpu, during: &str) -> Result<()> {
     let m = gpu.take_messages();
     if gpu.validating() && !m.is_empty() {
@@ -265,14 +288,7 @@ pub fn measure(
     settings.shots = Some(cap);
     settings.until = Some(until);
     settings.validate()?;
-    let hierarchy = Hierarchy::new(scene, &settings.hierarchy)?;
-    let mut hemicube = crate::run::hemicube_for(gpu, scene, &hierarchy, &settings)?;
-    if warm_up {
-        if let Some(shot) = warm_up_shot(scene, settings.max_res) {
-            hemicube.render(&shot)?;
-        }
-    }
-    let mut solver = Solver::new(scene, hierarchy, hemicube, settings)?;
+    let mut solver = new_solver(gpu, scene, settings, warm_up)?;
     let mut out: Vec<Checkpoint> = Vec::new();
     let mut next = 0;
     loop {
