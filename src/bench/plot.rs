@@ -1,24 +1,43 @@
-//! `error_vs_time.svg`.
+//! `error_vs_time.svg`, drawn with `plotters`' SVG backend. Text goes out as SVG `<text>` in a
+//! generic `sans-serif` family that the viewer resolves; the backend only estimates text sizes
+//! for the layout, so no font is read here.
 
 use super::tables::{distinct, pct};
 use super::{BenchSummary, Checkpoint, Measure, LIT_FRACTION};
+use crate::error::{Error, Result};
 use crate::radiosity::decode::Variant;
 use crate::radiosity::formfactor::AcosMode;
-use std::fmt::Write as _;
+use plotters::coord::combinators::{LogCoord, WithKeyPoints};
+use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+type Drawn = std::result::Result<(), DrawingAreaErrorKind<std::io::Error>>;
 
-fn variant_colour(v: Variant) -> &'static str {
+/// The whole picture and the legend column on its right, pixels.
+const SIZE: (u32, u32) = (1360, 540);
+const LEGEND_WIDTH: u32 = 260;
+const FONT: &str = "sans-serif";
+// Font sizes as plotters counts them; its SVG backend writes `font-size` as size / 1.24.
+const TITLE_SIZE: f64 = 19.0;
+const CAPTION_SIZE: f64 = 17.0;
+const TEXT_SIZE: f64 = 15.0;
+const SMALL_SIZE: f64 = 13.0;
+
+const GRID: RGBColor = RGBColor(0xcc, 0xcc, 0xcc);
+const GRID_LIGHT: RGBColor = RGBColor(0xee, 0xee, 0xee);
+const ESTIMATE: RGBColor = RGBColor(0x77, 0x77, 0x77);
+const NOTE: RGBColor = RGBColor(0x55, 0x55, 0x55);
+const NEUTRAL: RGBColor = RGBColor(0x88, 0x88, 0x88);
+
+fn variant_colour(v: Variant) -> RGBColor {
     match v {
-        Variant::Hemicube => "#d62728",
-        Variant::Analytic => "#ff7f0e",
-        Variant::Hybrid => "#2ca02c",
-        Variant::HybridClamp => "#1f77b4",
+        Variant::Hemicube => RGBColor(0xd6, 0x27, 0x28),
+        Variant::Analytic => RGBColor(0xff, 0x7f, 0x0e),
+        Variant::Hybrid => RGBColor(0x2c, 0xa0, 0x2c),
+        Variant::HybridClamp => RGBColor(0x1f, 0x77, 0xb4),
     }
 }
 
@@ -56,226 +75,154 @@ fn best_per_variant(s: &BenchSummary, m: Measure) -> Vec<(Variant, Option<usize>
         .collect()
 }
 
-/// One log-log panel at `(x_off, y_off)` of size `(pw, ph)`: axes with decade ticks, a faint
-/// line per configuration, the best of each variant bold, the Pareto front dotted, the
-/// reference's own error estimate dashed grey.
-fn panel(o: &mut String, s: &BenchSummary, m: Measure, x_off: f64, y_off: f64, pw: f64, ph: f64) {
+/// `10^d` as a tick label, the exponent in superscript digits: `10⁻³`.
+fn decade_label(v: f64) -> String {
+    const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    let d = v.log10().round() as i32;
+    let mut out = String::from(if d < 0 { "10⁻" } else { "10" });
+    for c in d.unsigned_abs().to_string().bytes() {
+        out.push(DIGITS[usize::from(c - b'0')]);
+    }
+    out
+}
+
+/// A log axis over decades `lo..=hi`: labelled grid lines at the decades, light ones at 2..9
+/// times each.
+fn log_axis((lo, hi): (i32, i32)) -> WithKeyPoints<LogCoord<f64>> {
+    let decade = |d: i32| 10f64.powi(d);
+    (decade(lo)..decade(hi))
+        .log_scale()
+        .with_key_points((lo..=hi).map(decade).collect())
+        .with_light_points(
+            (lo..hi).flat_map(move |d| (2..10).map(move |k| f64::from(k) * decade(d))),
+        )
+}
+
+/// A text style of `size` in `colour`, anchored at `pos`.
+fn text(size: f64, colour: RGBColor, h: HPos, v: VPos) -> TextStyle<'static> {
+    (FONT, size).into_font().color(&colour).pos(Pos::new(h, v))
+}
+
+/// One log-log panel: a faint line per configuration (dashed with the acos table), the best of
+/// each variant bold with markers, the Pareto front dotted, the reference's own error estimate
+/// dashed grey.
+fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
     let ok = |k: &&Checkpoint| {
         k.time_s > 0.0 && k.rms(m) > 0.0 && k.time_s.is_finite() && k.rms(m).is_finite()
     };
-    let (x0, x1) = decades(s.checkpoints.iter().filter(ok).map(|k| k.time_s));
+    let x = decades(s.checkpoints.iter().filter(ok).map(|k| k.time_s));
     let est = s.reference.error_estimate;
-    let (y0, y1) = decades(
+    let y = decades(
         s.checkpoints
             .iter()
             .filter(ok)
             .map(|k| k.rms(m))
             .chain((est > 0.0).then_some(est)),
     );
-    let px = |t: f64| x_off + (t.log10() - f64::from(x0)) / f64::from(x1 - x0) * pw;
-    let py = |e: f64| y_off + ph - (e.log10() - f64::from(y0)) / f64::from(y1 - y0) * ph;
-    let (right, bottom) = (x_off + pw, y_off + ph);
+    let mut chart = ChartBuilder::on(area)
+        .caption(m.title(), (FONT, CAPTION_SIZE))
+        .margin(12)
+        .margin_right(24)
+        .x_label_area_size(58)
+        .y_label_area_size(72)
+        .build_cartesian_2d(log_axis(x), log_axis(y))?;
+    chart
+        .configure_mesh()
+        .bold_line_style(GRID)
+        .light_line_style(GRID_LIGHT)
+        .axis_style(BLACK)
+        .label_style((FONT, TEXT_SIZE))
+        .axis_desc_style((FONT, TEXT_SIZE))
+        .x_label_formatter(&|v| decade_label(*v))
+        .y_label_formatter(&|v| decade_label(*v))
+        .x_desc("solve time, s (cumulative; checkpoints excluded)")
+        .y_desc("RMS relative error")
+        .draw()?;
 
-    let _ = writeln!(
-        o,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="13">{}</text>"#,
-        x_off + pw / 2.0,
-        y_off - 8.0,
-        m.title()
-    );
-    for (lo, hi, vertical_axis) in [(x0, x1, false), (y0, y1, true)] {
-        for d in lo..=hi {
-            for k in 1..10 {
-                if d == hi && k > 1 {
-                    break;
-                }
-                let v = f64::from(k) * 10f64.powi(d);
-                let major = k == 1;
-                let (grid, len) = if major {
-                    ("#cccccc", 6.0)
-                } else {
-                    ("#eeeeee", 3.0)
-                };
-                if vertical_axis {
-                    let y = py(v);
-                    let _ = writeln!(
-                        o,
-                        r#"<line x1="{x_off:.1}" y1="{y:.2}" x2="{right:.1}" y2="{y:.2}" stroke="{grid}"/>"#
-                    );
-                    let _ = writeln!(
-                        o,
-                        r#"<line x1="{:.1}" y1="{y:.2}" x2="{x_off:.1}" y2="{y:.2}" stroke="black"/>"#,
-                        x_off - len
-                    );
-                    if major {
-                        let _ = writeln!(
-                            o,
-                            r#"<text x="{:.1}" y="{:.2}" text-anchor="end">10<tspan dy="-5" font-size="9">{d}</tspan></text>"#,
-                            x_off - 9.0,
-                            y + 4.0
-                        );
-                    }
-                } else {
-                    let x = px(v);
-                    let _ = writeln!(
-                        o,
-                        r#"<line x1="{x:.2}" y1="{y_off:.1}" x2="{x:.2}" y2="{bottom:.1}" stroke="{grid}"/>"#
-                    );
-                    let _ = writeln!(
-                        o,
-                        r#"<line x1="{x:.2}" y1="{bottom:.1}" x2="{x:.2}" y2="{:.1}" stroke="black"/>"#,
-                        bottom + len
-                    );
-                    if major {
-                        let _ = writeln!(
-                            o,
-                            r#"<text x="{x:.2}" y="{:.1}" text-anchor="middle">10<tspan dy="-5" font-size="9">{d}</tspan></text>"#,
-                            bottom + 22.0
-                        );
-                    }
-                }
+    let best = best_per_variant(s, m);
+    let is_best = |c: usize| best.iter().any(|(_, b)| *b == Some(c));
+    // The faint lines first, so that the bold ones lie on top.
+    for bold in [false, true] {
+        for (c, cfg) in s.configs.iter().enumerate() {
+            if is_best(c) != bold {
+                continue;
+            }
+            let points: Vec<(f64, f64)> = s
+                .checkpoints
+                .iter()
+                .filter(|k| k.config == c)
+                .filter(ok)
+                .map(|k| (k.time_s, k.rms(m)))
+                .collect();
+            let colour = variant_colour(cfg.variant);
+            let style = if bold {
+                colour.stroke_width(3)
+            } else {
+                colour.mix(0.3).stroke_width(1)
+            };
+            if cfg.acos == AcosMode::Table {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 5, 3, style))?;
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), style))?;
+            }
+            if bold {
+                chart.draw_series(
+                    points
+                        .into_iter()
+                        .map(|p| Circle::new(p, 3, colour.filled())),
+                )?;
             }
         }
     }
-    let _ = writeln!(
-        o,
-        r#"<rect x="{x_off:.1}" y="{y_off:.1}" width="{pw:.1}" height="{ph:.1}" fill="none" stroke="black"/>"#
-    );
-    let _ = writeln!(
-        o,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">solve time, s (cumulative; checkpoints excluded)</text>"#,
-        x_off + pw / 2.0,
-        bottom + 42.0
-    );
-    let (lx, ly) = (x_off - 52.0, y_off + ph / 2.0);
-    let _ = writeln!(
-        o,
-        r#"<text x="{lx:.1}" y="{ly:.1}" text-anchor="middle" transform="rotate(-90 {lx:.1} {ly:.1})">RMS relative error</text>"#
-    );
-
-    let best = best_per_variant(s, m);
-    let _ = writeln!(o, r#"<g fill="none">"#);
-    for (c, cfg) in s.configs.iter().enumerate() {
-        let pts: Vec<String> = s
-            .checkpoints
-            .iter()
-            .filter(|k| k.config == c)
-            .filter(ok)
-            .map(|k| format!("{:.2},{:.2}", px(k.time_s), py(k.rms(m))))
-            .collect();
-        if pts.is_empty() {
-            continue;
-        }
-        let bold = best.iter().any(|(_, b)| *b == Some(c));
-        let dash = if cfg.acos == AcosMode::Table {
-            r#" stroke-dasharray="5 3""#
-        } else {
-            ""
-        };
-        let (width, opacity) = if bold { (2.5, 1.0) } else { (1.0, 0.3) };
-        let _ = writeln!(
-            o,
-            r#"<polyline points="{}" stroke="{}" stroke-width="{width}" stroke-opacity="{opacity}"{dash}><title>{}</title></polyline>"#,
-            pts.join(" "),
-            variant_colour(cfg.variant),
-            xml_escape(&cfg.label())
-        );
-    }
-    let front: Vec<String> = s
+    let front: Vec<(f64, f64)> = s
         .front(m)
         .iter()
         .map(|&i| &s.checkpoints[i])
         .filter(ok)
-        .map(|k| format!("{:.2},{:.2}", px(k.time_s), py(k.rms(m))))
+        .map(|k| (k.time_s, k.rms(m)))
         .collect();
-    if !front.is_empty() {
-        let _ = writeln!(
-            o,
-            r#"<polyline points="{}" stroke="black" stroke-width="1.2" stroke-dasharray="1 3"/>"#,
-            front.join(" ")
-        );
-    }
-    let _ = writeln!(o, "</g>");
-    for &(v, b) in &best {
-        let Some(c) = b else { continue };
-        for k in s.checkpoints.iter().filter(|k| k.config == c).filter(ok) {
-            let _ = writeln!(
-                o,
-                r#"<circle cx="{:.2}" cy="{:.2}" r="2.5" fill="{}"/>"#,
-                px(k.time_s),
-                py(k.rms(m)),
-                variant_colour(v)
-            );
-        }
-    }
+    chart.draw_series(DashedLineSeries::new(front, 2, 3, BLACK.stroke_width(2)))?;
     if est > 0.0 {
-        let y = py(est);
-        let _ = writeln!(
-            o,
-            r##"<line x1="{x_off:.1}" y1="{y:.2}" x2="{right:.1}" y2="{y:.2}" stroke="#777777" stroke-dasharray="6 4"/>"##
-        );
-        let _ = writeln!(
-            o,
-            r##"<text x="{:.1}" y="{:.2}" text-anchor="end" fill="#555555" font-size="11">reference's own error estimate</text>"##,
-            right - 4.0,
-            y - 4.0
-        );
+        let (left, right) = (10f64.powi(x.0), 10f64.powi(x.1));
+        chart.draw_series(DashedLineSeries::new(
+            [(left, est), (right, est)],
+            6,
+            4,
+            ESTIMATE.stroke_width(1),
+        ))?;
+        chart.draw_series(std::iter::once(
+            EmptyElement::at((right, est))
+                + Text::new(
+                    "reference's own error estimate",
+                    (-4, -4),
+                    text(SMALL_SIZE, NOTE, HPos::Right, VPos::Bottom),
+                ),
+        ))?;
     }
+    Ok(())
 }
 
-/// `error_vs_time.svg`: RMS error against time, log-log, a panel per [`Measure`]. Every
-/// configuration is a faint line in its variant's colour (dashed with the acos table); the
-/// configuration of each variant with the lowest final error is bold with markers; the Pareto
-/// front is a black dotted line; the reference's own error estimate a grey dashed line.
-pub fn svg(s: &BenchSummary) -> String {
-    let (pw, ph) = (470.0, 400.0);
-    let (left, gap, top, bottom, legend) = (80.0, 90.0, 64.0, 70.0, 250.0);
-    let w = left + 2.0 * pw + gap + legend;
-    let h = top + ph + bottom;
-    let mut o = String::new();
-    let _ = writeln!(
-        o,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(
-        o,
-        r#"<rect x="0" y="0" width="{w}" height="{h}" fill="white"/>"#
-    );
-    let _ = writeln!(
-        o,
-        r#"<text x="{:.1}" y="24" text-anchor="middle" font-size="15">{}: RMS relative error against solve time ({})</text>"#,
-        left + pw + gap / 2.0,
-        xml_escape(&s.scene),
-        xml_escape(&s.device)
-    );
-    for (i, m) in Measure::BOTH.into_iter().enumerate() {
-        panel(&mut o, s, m, left + i as f64 * (pw + gap), top, pw, ph);
-    }
-
-    // Legend; "best" names the lit panel's choice.
-    let lx = left + 2.0 * pw + gap + 24.0;
-    let mut ly = top + 10.0;
+/// The legend column: a line per variant with the configuration drawn bold in the lit panel,
+/// then the line styles.
+fn legend(area: &Area, s: &BenchSummary) -> Drawn {
+    let (x, sample) = (16, 30);
+    let label = |size, colour| text(size, colour, HPos::Left, VPos::Center);
+    let mut y = 64;
     for (v, b) in best_per_variant(s, Measure::Lit) {
-        let _ = writeln!(
-            o,
-            r#"<line x1="{lx:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="2.5"/>"#,
-            lx + 26.0,
-            variant_colour(v)
-        );
-        let _ = writeln!(
-            o,
-            r#"<text x="{:.1}" y="{:.1}">{}</text>"#,
-            lx + 32.0,
-            ly + 4.0,
-            v.name()
-        );
+        let colour = variant_colour(v);
+        area.draw(&PathElement::new(
+            [(x, y), (x + sample, y)],
+            colour.stroke_width(3),
+        ))?;
+        area.draw(&Text::new(
+            v.name(),
+            (x + sample + 8, y),
+            label(TEXT_SIZE, BLACK),
+        ))?;
         if let Some(c) = b {
             let cfg = &s.configs[c];
-            let _ = writeln!(
-                o,
-                r##"<text x="{:.1}" y="{:.1}" font-size="10" fill="#555555">bold (lit): R {}, bias {}{}</text>"##,
-                lx + 32.0,
-                ly + 17.0,
+            let what = format!(
+                "bold (lit): R {}, bias {}{}",
                 cfg.max_res,
                 cfg.lod_bias,
                 if cfg.acos == AcosMode::Table {
@@ -284,47 +231,185 @@ pub fn svg(s: &BenchSummary) -> String {
                     ""
                 }
             );
+            area.draw(&Text::new(
+                what,
+                (x + sample + 8, y + 16),
+                label(SMALL_SIZE, NOTE),
+            ))?;
         }
-        ly += 36.0;
+        y += 40;
     }
-    let notes = [
-        (
-            r##"stroke="#888888" stroke-opacity="0.5""##,
-            "faint: other R and LOD bias",
+    let line = |from: i32| [(x, from), (x + sample, from)];
+    let grey = NEUTRAL.stroke_width(2);
+    area.draw(&PathElement::new(line(y), NEUTRAL.mix(0.5).stroke_width(2)))?;
+    area.draw(&Text::new(
+        "faint: other R and LOD bias",
+        (x + sample + 8, y),
+        label(SMALL_SIZE, BLACK),
+    ))?;
+    y += 22;
+    area.draw(&DashedPathElement::new(line(y), 5, 3, grey))?;
+    area.draw(&Text::new(
+        "dashed: acos table",
+        (x + sample + 8, y),
+        label(SMALL_SIZE, BLACK),
+    ))?;
+    y += 22;
+    area.draw(&DashedPathElement::new(
+        line(y),
+        2,
+        3,
+        BLACK.stroke_width(2),
+    ))?;
+    area.draw(&Text::new(
+        "dotted: Pareto front",
+        (x + sample + 8, y),
+        label(SMALL_SIZE, BLACK),
+    ))?;
+    y += 22;
+    area.draw(&DashedPathElement::new(
+        line(y),
+        6,
+        4,
+        ESTIMATE.stroke_width(1),
+    ))?;
+    area.draw(&Text::new(
+        "reference's error estimate",
+        (x + sample + 8, y),
+        label(SMALL_SIZE, BLACK),
+    ))?;
+    y += 30;
+    area.draw(&Text::new(
+        format!("lit: reference at least {} of the mean", pct(LIT_FRACTION)),
+        (x, y),
+        label(SMALL_SIZE, NOTE),
+    ))?;
+    Ok(())
+}
+
+fn draw(s: &BenchSummary, out: &mut String) -> Drawn {
+    let root = SVGBackend::with_string(out, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(
+        &format!(
+            "{}: RMS relative error against solve time ({})",
+            s.scene, s.device
         ),
-        (
-            r##"stroke="#888888" stroke-dasharray="5 3""##,
-            "dashed: acos table",
-        ),
-        (
-            r#"stroke="black" stroke-dasharray="1 3""#,
+        (FONT, TITLE_SIZE),
+    )?;
+    let (plots, key) = root.split_horizontally(SIZE.0 - LEGEND_WIDTH);
+    for (area, m) in plots.split_evenly((1, 2)).iter().zip(Measure::BOTH) {
+        panel(area, s, m)?;
+    }
+    legend(&key, s)?;
+    root.present()
+}
+
+/// `error_vs_time.svg`: RMS error against time, log-log, a panel per [`Measure`]. Every
+/// configuration is a faint line in its variant's colour (dashed with the acos table); the
+/// configuration of each variant with the lowest final error is bold with markers; the Pareto
+/// front is a black dotted line; the reference's own error estimate a grey dashed line.
+pub fn svg(s: &BenchSummary) -> Result<String> {
+    let mut out = String::new();
+    draw(s, &mut out).map_err(|e| Error::Output {
+        path: "error_vs_time.svg".into(),
+        msg: format!("drawing the plot: {e}"),
+    })?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{pareto_front, Config, LitError, ReferenceInfo};
+    use crate::reference::{ErrorStats, ReferenceSettings, ReferenceStats};
+
+    /// Two configurations, three checkpoints each, no device needed.
+    fn summary(scene: &str, with_points: bool) -> BenchSummary {
+        let configs = vec![
+            Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Exact),
+            Config::new(Variant::Hemicube, 64, 0.5, AcosMode::Table),
+        ];
+        let mut checkpoints = Vec::new();
+        for (c, scale) in [(0, 1.0), (1, 2.0)] {
+            for (i, shots) in [1usize, 2, 4].into_iter().enumerate() {
+                let e = scale * 0.5 / (1 + i) as f64;
+                checkpoints.push(Checkpoint {
+                    config: c,
+                    shots,
+                    time_s: 1e-3 * shots as f64,
+                    unshot_fraction: 0.1,
+                    error: ErrorStats {
+                        rms_rel_error: 10.0 * e,
+                        max_rel_error: 20.0 * e,
+                        worst_object: ("floor".into(), 1.0),
+                        floor: 1e-6,
+                    },
+                    lit: LitError {
+                        rms_rel_error: e,
+                        max_rel_error: 2.0 * e,
+                        dark_area_fraction: 0.1,
+                    },
+                    finish_s: 1e-4,
+                });
+            }
+        }
+        if !with_points {
+            checkpoints.clear();
+        }
+        BenchSummary {
+            device: "test device".into(),
+            scene: scene.into(),
+            configs,
+            pareto: pareto_front(&checkpoints, Measure::All),
+            pareto_lit: pareto_front(&checkpoints, Measure::Lit),
+            checkpoints,
+            reference: ReferenceInfo {
+                settings: ReferenceSettings::default(),
+                error_estimate: 1e-3,
+                stats: ReferenceStats::default(),
+                time_s: 1.0,
+            },
+            sweep_s: 1.0,
+            written: Vec::new(),
+            markdown: String::new(),
+        }
+    }
+
+    #[test]
+    fn decade_labels_have_superscript_exponents() {
+        assert_eq!(decade_label(1e-3), "10⁻³");
+        assert_eq!(decade_label(1.0), "10⁰");
+        assert_eq!(decade_label(1e12), "10¹²");
+    }
+
+    #[test]
+    fn svg_has_both_panels_the_legend_and_escaped_text() {
+        let svg = svg(&summary("a<b & c", true)).expect("svg");
+        assert!(svg.starts_with("<svg"));
+        assert!(svg.trim_end().ends_with("</svg>"));
+        for want in [
+            "lit reference patches",
+            "all reference patches",
+            "RMS relative error",
+            "solve time, s",
+            "hybrid-clamp",
+            "hemicube",
+            "bold (lit): R 64, bias 0.5",
             "dotted: Pareto front",
-        ),
-        (
-            r##"stroke="#777777" stroke-dasharray="6 4""##,
-            "reference's error estimate",
-        ),
-    ];
-    for (style, text) in notes {
-        let _ = writeln!(
-            o,
-            r#"<line x1="{lx:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" {style} stroke-width="1.5"/>"#,
-            lx + 26.0
-        );
-        let _ = writeln!(
-            o,
-            r#"<text x="{:.1}" y="{:.1}" font-size="11">{text}</text>"#,
-            lx + 32.0,
-            ly + 4.0
-        );
-        ly += 20.0;
+            "reference&apos;s own error estimate",
+            "a&lt;b &amp; c",
+            "<polyline",
+            "<circle",
+        ] {
+            assert!(svg.contains(want), "{want} missing");
+        }
+        assert!(!svg.contains("a<b"));
     }
-    let _ = writeln!(
-        o,
-        r##"<text x="{lx:.1}" y="{:.1}" font-size="10" fill="#555555">lit: reference at least {} of the mean</text>"##,
-        ly + 8.0,
-        pct(LIT_FRACTION)
-    );
-    o.push_str("</svg>\n");
-    o
+
+    #[test]
+    fn svg_of_a_sweep_without_checkpoints() {
+        let svg = svg(&summary("empty", false)).expect("svg");
+        assert!(svg.contains("lit reference patches") && svg.trim_end().ends_with("</svg>"));
+    }
 }

@@ -397,7 +397,7 @@ pub fn run(
     let files: [(&str, Vec<u8>); 3] = [
         ("results.csv", csv(&summary).into_bytes()),
         ("pareto.md", summary.markdown.clone().into_bytes()),
-        ("error_vs_time.svg", svg(&summary).into_bytes()),
+        ("error_vs_time.svg", svg(&summary)?.into_bytes()),
     ];
     for (name, bytes) in files {
         let path = settings.out_dir.join(name);
