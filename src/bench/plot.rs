@@ -31,6 +31,14 @@ const GRID_LIGHT: RGBColor = RGBColor(0xee, 0xee, 0xee);
 const ESTIMATE: RGBColor = RGBColor(0x77, 0x77, 0x77);
 const NOTE: RGBColor = RGBColor(0x55, 0x55, 0x55);
 const NEUTRAL: RGBColor = RGBColor(0x88, 0x88, 0x88);
+/// Dash and gap lengths, pixels: the acos table's lines, the Pareto front (dotted), the
+/// reference's error estimate.
+const TABLE_DASH: (u32, u32) = (5, 3);
+const FRONT_DASH: (u32, u32) = (2, 3);
+const ESTIMATE_DASH: (u32, u32) = (6, 4);
+
+/// A legend row for a line style: dash and gap (`None`: solid), the stroke, the text.
+type StyleNote = (Option<(u32, u32)>, ShapeStyle, &'static str);
 
 fn variant_colour(v: Variant) -> RGBColor {
     match v {
@@ -161,7 +169,12 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
                 colour.mix(0.3).stroke_width(1)
             };
             if cfg.acos == AcosMode::Table {
-                chart.draw_series(DashedLineSeries::new(points.clone(), 5, 3, style))?;
+                chart.draw_series(DashedLineSeries::new(
+                    points.clone(),
+                    TABLE_DASH.0,
+                    TABLE_DASH.1,
+                    style,
+                ))?;
             } else {
                 chart.draw_series(LineSeries::new(points.clone(), style))?;
             }
@@ -181,13 +194,18 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
         .filter(ok)
         .map(|k| (k.time_s, k.rms(m)))
         .collect();
-    chart.draw_series(DashedLineSeries::new(front, 2, 3, BLACK.stroke_width(2)))?;
+    chart.draw_series(DashedLineSeries::new(
+        front,
+        FRONT_DASH.0,
+        FRONT_DASH.1,
+        BLACK.stroke_width(2),
+    ))?;
     if est > 0.0 {
         let (left, right) = (10f64.powi(x.0), 10f64.powi(x.1));
         chart.draw_series(DashedLineSeries::new(
             [(left, est), (right, est)],
-            6,
-            4,
+            ESTIMATE_DASH.0,
+            ESTIMATE_DASH.1,
             ESTIMATE.stroke_width(1),
         ))?;
         chart.draw_series(std::iter::once(
@@ -239,46 +257,42 @@ fn legend(area: &Area, s: &BenchSummary) -> Drawn {
         }
         y += 40;
     }
-    let line = |from: i32| [(x, from), (x + sample, from)];
-    let grey = NEUTRAL.stroke_width(2);
-    area.draw(&PathElement::new(line(y), NEUTRAL.mix(0.5).stroke_width(2)))?;
-    area.draw(&Text::new(
-        "faint: other R and LOD bias",
-        (x + sample + 8, y),
-        label(SMALL_SIZE, BLACK),
-    ))?;
-    y += 22;
-    area.draw(&DashedPathElement::new(line(y), 5, 3, grey))?;
-    area.draw(&Text::new(
-        "dashed: acos table",
-        (x + sample + 8, y),
-        label(SMALL_SIZE, BLACK),
-    ))?;
-    y += 22;
-    area.draw(&DashedPathElement::new(
-        line(y),
-        2,
-        3,
-        BLACK.stroke_width(2),
-    ))?;
-    area.draw(&Text::new(
-        "dotted: Pareto front",
-        (x + sample + 8, y),
-        label(SMALL_SIZE, BLACK),
-    ))?;
-    y += 22;
-    area.draw(&DashedPathElement::new(
-        line(y),
-        6,
-        4,
-        ESTIMATE.stroke_width(1),
-    ))?;
-    area.draw(&Text::new(
-        "reference's error estimate",
-        (x + sample + 8, y),
-        label(SMALL_SIZE, BLACK),
-    ))?;
-    y += 30;
+    let notes: [StyleNote; 4] = [
+        (
+            None,
+            NEUTRAL.mix(0.5).stroke_width(2),
+            "faint: other R and LOD bias",
+        ),
+        (
+            Some(TABLE_DASH),
+            NEUTRAL.stroke_width(2),
+            "dashed: acos table",
+        ),
+        (
+            Some(FRONT_DASH),
+            BLACK.stroke_width(2),
+            "dotted: Pareto front",
+        ),
+        (
+            Some(ESTIMATE_DASH),
+            ESTIMATE.stroke_width(1),
+            "reference's error estimate",
+        ),
+    ];
+    for (dash, style, note) in notes {
+        let line = [(x, y), (x + sample, y)];
+        match dash {
+            Some((d, gap)) => area.draw(&DashedPathElement::new(line, d, gap, style))?,
+            None => area.draw(&PathElement::new(line, style))?,
+        }
+        area.draw(&Text::new(
+            note,
+            (x + sample + 8, y),
+            label(SMALL_SIZE, BLACK),
+        ))?;
+        y += 22;
+    }
+    y += 8;
     area.draw(&Text::new(
         format!("lit: reference at least {} of the mean", pct(LIT_FRACTION)),
         (x, y),
