@@ -41,11 +41,16 @@ pub struct RenderSettings {
     pub ambient: Option<Rgb>,
 }
 
+impl RenderSettings {
+    /// Default image width and height in pixels.
+    pub const DEFAULT_SIZE: u32 = 512;
+}
+
 impl Default for RenderSettings {
     fn default() -> Self {
         RenderSettings {
-            width: 512,
-            height: 512,
+            width: Self::DEFAULT_SIZE,
+            height: Self::DEFAULT_SIZE,
             camera: None,
             show_patches: false,
             ambient: None,

@@ -187,10 +187,10 @@ pub(crate) fn load(path: &Path) -> Result<Scene> {
 #[derive(Args, Clone)]
 pub(crate) struct ImageArgs {
     /// Image width in pixels (`view`: the window's; the image follows the window).
-    #[arg(long, default_value_t = 512)]
+    #[arg(long, default_value_t = RenderSettings::DEFAULT_SIZE)]
     pub width: u32,
     /// Image height in pixels.
-    #[arg(long, default_value_t = 512)]
+    #[arg(long, default_value_t = RenderSettings::DEFAULT_SIZE)]
     pub height: u32,
     /// Camera as EYE,TARGET,UP,FOV_DEG: ten comma-separated numbers (default: the scene's
     /// .camera file, else a view framing the scene's bounds; `view`: the starting camera).
