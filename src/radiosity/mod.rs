@@ -10,5 +10,6 @@ pub mod node;
 pub use hemicube::{Hemicube, Readback, RenderTiming, Shot};
 pub mod cull;
 pub mod decode;
+pub mod fake;
 pub mod report;
 pub mod solver;
