@@ -81,7 +81,7 @@ pub struct Link {
 /// Counts of one decode.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct DecodeStats {
-    /// Pixels showing a receiving node.
+    /// Pixels with a polygon ID (`r` not 0), invalid ones included.
     pub pixels: usize,
     /// Distinct nodes seen, before merging.
     pub nodes_seen: usize,
@@ -91,8 +91,16 @@ pub struct DecodeStats {
     pub fill_ins: usize,
     /// Links estimated partially occluded.
     pub partial: usize,
-    /// Pixels whose IDs do not name a node (would be a backend bug).
+    /// Pixels whose IDs do not name a node: out of range, or not whole numbers (a fraction,
+    /// a negative, NaN or infinite). Either would be a backend bug.
     pub invalid: usize,
+}
+
+/// An ID channel's value as the integer it encodes, or `None` when it is no whole number in
+/// `[0, 2^24]` (the integers an `f32` holds exactly): a cast would truncate a fraction onto
+/// some node, and NaN or a value in (0, 1) onto 0, which underflows as `polygon ID + 1`.
+fn whole(v: f32) -> Option<u32> {
+    ((0.0..=16_777_216.0).contains(&v) && v.fract() == 0.0).then_some(v as u32)
 }
 
 /// Reusable decode state.
@@ -194,9 +202,13 @@ impl Decoder {
             if key != last_key || last_index == usize::MAX {
                 last_key = key;
                 last_index = usize::MAX;
-                let poly = px[0] as usize - 1;
-                let level = px[2] as u32;
-                let position = px[1] as u32;
+                let (Some(id), Some(position), Some(level)) =
+                    (whole(px[0]), whole(px[1]), whole(px[2]))
+                else {
+                    stats.invalid += 1;
+                    continue;
+                };
+                let poly = id as usize - 1; // id >= 1: px[0] is not 0
                 if poly >= hierarchy.polygon_count()
                     || level > u32::from(hierarchy.depth(poly))
                     || u64::from(position) >= 1u64 << (2 * level)
@@ -354,3 +366,7 @@ impl Decoder {
         false
     }
 }
+
+#[cfg(test)]
+#[path = "decode_tests.rs"]
+mod tests;

@@ -1,0 +1,617 @@
+//! Decoder tests without a device: hand-painted read-backs ([`crate::radiosity::fake::Grid`])
+//! over tiny scenes. Expected pixel-counted values are the exact form factors of the hemicube
+//! regions painted (the delta form factors are their midpoint rule, within about 1e-4 at
+//! R = 64); expected analytic values of fill-ins come from Howell's closed form B-3.
+
+use super::*;
+use crate::radiosity::fake::{pixel, Grid};
+use crate::radiosity::formfactor::closed_form::element_to_corner_rectangle;
+use crate::radiosity::hemicube::viewport;
+use crate::radiosity::hierarchy::HierarchySettings;
+use crate::scene::Polygon;
+use glam::DVec3;
+use std::ops::Range;
+
+/// Hemicube resolution of every test read-back.
+const R: u32 = 64;
+const H: u32 = R / 2;
+
+/// Relative tolerance of a pixel-counted value against the exact region form factor: the
+/// midpoint rule's error at R = 64 is about 1.3e-4 over the whole hemicube (ORACLES), and of
+/// the same order over the large regions painted here.
+const PIXEL_TOL: f64 = 1e-3;
+
+fn quad(c: [[f64; 3]; 4], rho: f64, e: f64, object: usize) -> Polygon {
+    let c: Vec<DVec3> = c.iter().map(|p| DVec3::from_array(*p)).collect();
+    Polygon::new(&c, [rho; 3], [e; 3], object)
+}
+
+fn settings(patch_size: f64) -> HierarchySettings {
+    HierarchySettings {
+        patch_size,
+        max_level: 10,
+        shooter_size: 0.0,
+        min_power_fraction: 1e-3,
+        leave_out: true,
+        max_aspect: 0.0,
+    }
+}
+
+struct Setup {
+    scene: Scene,
+    hierarchy: Hierarchy,
+}
+
+impl Setup {
+    fn new(polygons: Vec<Polygon>, patch_size: f64) -> Setup {
+        let names = (0..polygons.len()).map(|i| format!("o{i}")).collect();
+        let scene = Scene::from_polygons("test", polygons, names);
+        let hierarchy = Hierarchy::new(&scene, &settings(patch_size)).unwrap();
+        Setup { scene, hierarchy }
+    }
+
+    /// Polygon 0: a unit emitter at z = 1 facing down; polygon 1: a unit receiver at z = 0
+    /// facing up (u along x, v along y); polygon 2: a black square beside it, which neither
+    /// emits nor reflects. Patch size 1/4: the squares get depth 2 (16 leaves of area 1/16),
+    /// the black one only its root.
+    fn parallel() -> Setup {
+        let s = Setup::new(
+            vec![
+                quad(
+                    [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                    0.0,
+                    1.0,
+                    0,
+                ),
+                quad(
+                    [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+                    0.5,
+                    0.0,
+                    1,
+                ),
+                quad(
+                    [[2., 0., 0.], [3., 0., 0.], [3., 1., 0.], [2., 1., 0.]],
+                    0.0,
+                    0.0,
+                    2,
+                ),
+            ],
+            0.25,
+        );
+        assert_eq!(
+            (s.hierarchy.depth(0), s.hierarchy.depth(1), s.hierarchy.depth(2)),
+            (2, 2, 0)
+        );
+        s
+    }
+
+    /// The shot of `node` of polygon `p`, as the solver builds it.
+    fn shot(&self, p: usize, node: NodeId) -> Shot {
+        let poly = &self.scene.polygons[p];
+        let corners = node.corners(poly);
+        Shot {
+            polygon: p,
+            node,
+            corners,
+            centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
+            normal: poly.normal,
+            tangent: poly.corners[1] - poly.corners[0],
+            res: R,
+            area: self.hierarchy.area(p, node),
+        }
+    }
+
+    fn decode_with(
+        &self,
+        grid: &Grid,
+        shot: &Shot,
+        variant: Variant,
+        occlusion: bool,
+    ) -> (Vec<Link>, DecodeStats) {
+        let mut decoder = Decoder::new(&self.hierarchy).unwrap();
+        let mut links = Vec::new();
+        let stats = decoder.decode_with(
+            &grid.readback(),
+            shot,
+            &self.hierarchy,
+            &self.scene,
+            variant,
+            occlusion,
+            &mut links,
+        );
+        (links, stats)
+    }
+
+    /// Decodes `grid` as the emitter's (root) shot.
+    fn decode(&self, grid: &Grid, variant: Variant) -> (Vec<Link>, DecodeStats) {
+        self.decode_with(grid, &self.shot(0, NodeId::ROOT), variant, true)
+    }
+}
+
+fn node(level: u8, x: u32, y: u32) -> NodeId {
+    NodeId::new(level, x, y)
+}
+
+/// The link of `node` of polygon `p`; panics when there is none or more than one.
+fn link(links: &[Link], p: usize, node: NodeId) -> Link {
+    let found: Vec<&Link> = links
+        .iter()
+        .filter(|l| l.polygon == p && l.node == node)
+        .collect();
+    assert_eq!(found.len(), 1, "links to {p} {node:?} in {links:#?}");
+    *found[0]
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * b.abs()
+}
+
+/// `F(dA at the origin facing +z -> the rectangle [s0, s1] x [t0, t1] at z = 1)`, exact, from
+/// B-3 by superposing the four rectangles that meet above the origin (signed extents).
+fn rectangle_ff(s0: f64, s1: f64, t0: f64, t1: f64) -> f64 {
+    // The rectangle [0, a] x [0, b] with signed a, b: B-3 is odd in each extent.
+    let corner = |a: f64, b: f64| a.signum() * b.signum() * element_to_corner_rectangle(a.abs(), b.abs(), 1.0);
+    corner(s1, t1) - corner(s0, t1) - corner(s1, t0) + corner(s0, t0)
+}
+
+/// The exact form factor of the top face's pixel columns `x` and rows `y` (both within `0..R`):
+/// pixel `i` spans `[2i/R - 1, 2(i+1)/R - 1]` of the face at distance 1. By symmetry the
+/// direction of the rows does not matter.
+fn top_ff(x: Range<u32>, y: Range<u32>) -> f64 {
+    let c = |i: u32| 2.0 * f64::from(i) / f64::from(R) - 1.0;
+    rectangle_ff(c(x.start), c(x.end), c(y.start), c(y.end))
+}
+
+/// A quarter of the top face, `[0, 1] x [0, 1]` at distance 1: B-3 directly.
+fn quarter_ff() -> f64 {
+    element_to_corner_rectangle(1.0, 1.0, 1.0)
+}
+
+/// `F(point under the unit emitter at height 1 -> emitter)`, (x, y) in the unit square:
+/// four B-3 corner rectangles.
+fn under_emitter_ff(x: f64, y: f64) -> f64 {
+    let mut f = 0.0;
+    for a in [x, 1.0 - x] {
+        for b in [y, 1.0 - y] {
+            f += element_to_corner_rectangle(a, b, 1.0);
+        }
+    }
+    f
+}
+
+/// Top-face quadrants: columns and rows.
+fn quadrant(q: usize) -> (Range<u32>, Range<u32>) {
+    let (x, y) = (q % 2, q / 2);
+    (x as u32 * H..(x as u32 + 1) * H, y as u32 * H..(y as u32 + 1) * H)
+}
+
+#[test]
+fn a_lone_node_gets_the_form_factor_of_its_pixels_scaled_by_the_areas() {
+    let s = Setup::parallel();
+    // The superposition agrees with the plain quarter (a check of the helper itself).
+    assert!(close(top_ff(0..H, 0..H), quarter_ff(), 1e-12));
+    let n = node(1, 1, 0);
+    let mut grid = Grid::new(R);
+    let (x, y) = quadrant(1);
+    grid.fill(x, y, pixel(1, n, 0.3));
+    // The shooter is the emitter's node (1, 0, 0), of area 1/4; the receiver's area is 1/4.
+    let shot = s.shot(0, node(1, 0, 0));
+    for variant in [Variant::Hemicube, Variant::Analytic] {
+        let (links, stats) = s.decode_with(&grid, &shot, variant, true);
+        assert_eq!(links.len(), 1);
+        let l = link(&links, 1, n);
+        let expected = quarter_ff() * 0.25 / 0.25;
+        assert!(close(l.pixel_ff, expected, PIXEL_TOL), "{} vs {expected}", l.pixel_ff);
+        assert_eq!(l.analytic_ff, f64::from(0.3f32));
+        assert!(!l.fill_in && !l.partial);
+        let chosen = if variant == Variant::Hemicube { l.pixel_ff } else { l.analytic_ff };
+        assert_eq!(l.form_factor, chosen);
+        assert_eq!(stats.pixels, (H * H) as usize);
+        assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (1, 0, 0));
+        assert_eq!((stats.invalid, stats.partial), (0, 0));
+    }
+
+    // The whole image is the whole hemisphere, whose form factor is 1 (Nusselt): a receiver's
+    // root of area 1 seen in every pixel by the emitter's root of area 1.
+    let mut grid = Grid::new(R);
+    grid.fill_all(pixel(1, NodeId::ROOT, 0.5));
+    let (links, _) = s.decode(&grid, Variant::Hemicube);
+    assert!(close(link(&links, 1, NodeId::ROOT).pixel_ff, 1.0, PIXEL_TOL));
+
+    // One side face: a rectangle of width 2 and height 1 standing on the horizon at distance 1,
+    // exact value from the f64 twin. Its pixels are weighted by height, unlike the top face's.
+    let side = point_to_polygon(
+        DVec3::ZERO,
+        DVec3::Z,
+        &[
+            DVec3::new(1.0, -1.0, 0.0),
+            DVec3::new(1.0, -1.0, 1.0),
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(1.0, 1.0, 0.0),
+        ],
+    )
+    .abs();
+    for face in 1..5 {
+        let (x0, y0, w, h) = viewport(face, R);
+        let mut grid = Grid::new(R);
+        grid.fill(x0..x0 + w, y0..y0 + h, pixel(1, node(2, 3, 3), 0.5));
+        let (links, _) = s.decode(&grid, Variant::Hemicube);
+        let l = link(&links, 1, node(2, 3, 3));
+        assert!(close(l.pixel_ff, side * 16.0, PIXEL_TOL), "face {face}: {}", l.pixel_ff);
+    }
+}
+
+#[test]
+fn finest_wins_and_the_coarse_nodes_pixels_fill_the_rest_of_its_area() {
+    let s = Setup::parallel();
+    // Node (1, 0, 0) in quadrant 0, its child (2, 0, 0) in quadrant 1.
+    let (parent, child) = (node(1, 0, 0), node(2, 0, 0));
+    let mut grid = Grid::new(R);
+    let (x, y) = quadrant(0);
+    grid.fill(x, y, pixel(1, parent, 0.2));
+    let (x, y) = quadrant(1);
+    grid.fill(x, y, pixel(1, child, 0.1));
+    for variant in [Variant::Analytic, Variant::HybridClamp] {
+        let (links, stats) = s.decode(&grid, variant);
+        assert_eq!(links.len(), 4, "{links:#?}");
+        assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (2, 1, 3));
+        // The child keeps its own link, with its own pixels over its own area 1/16.
+        let c = link(&links, 1, child);
+        assert!(!c.fill_in);
+        assert!(close(c.pixel_ff, quarter_ff() * 16.0, PIXEL_TOL));
+        assert_eq!(c.analytic_ff, f64::from(0.1f32));
+        // Its neighbours (2, 1, 0) and (2, 0, 1) lie under the seen parent: not partial.
+        assert!(!c.partial);
+        assert_eq!(c.form_factor, c.analytic_ff);
+        // The parent is not linked itself: its pixels go to its three other children, over
+        // their total area 3/16, each with the exact form factor at its own centre.
+        assert!(links.iter().all(|l| l.node != parent));
+        for (fx, fy) in [(1, 0), (0, 1), (1, 1)] {
+            let f = link(&links, 1, node(2, fx, fy));
+            assert!(f.fill_in);
+            assert!(close(f.pixel_ff, quarter_ff() / (3.0 / 16.0), PIXEL_TOL));
+            let centre = (f64::from(fx) * 0.25 + 0.125, f64::from(fy) * 0.25 + 0.125);
+            let exact = under_emitter_ff(centre.0, centre.1);
+            assert!(close(f.analytic_ff, exact, 1e-12), "{} vs {exact}", f.analytic_ff);
+            if variant == Variant::Analytic {
+                assert!(!f.partial);
+                assert_eq!(f.form_factor, f.analytic_ff);
+            } else {
+                // The parent's neighbours (1, 1, 0) and (1, 0, 1) face the shooter and nothing
+                // of them was seen: its fill-ins are partial, and clamped (here the analytic
+                // value, about 0.2, is below the pixel-counted 0.74).
+                assert!(f.partial);
+                assert!(f.analytic_ff < f.pixel_ff);
+                assert_eq!(f.form_factor, f.analytic_ff);
+            }
+        }
+        // Conservation: the fill-ins carry the parent's pixels exactly.
+        let carried: f64 = links
+            .iter()
+            .filter(|l| l.fill_in)
+            .map(|l| l.pixel_ff * s.hierarchy.area(1, l.node))
+            .sum();
+        assert!(close(carried, quarter_ff(), PIXEL_TOL));
+    }
+}
+
+#[test]
+fn finest_wins_down_a_chain_and_around_a_distant_descendant() {
+    let s = Setup::parallel();
+    // A chain: the root (left half of the top face), (1, 0, 0) (quadrant 1) and (2, 0, 0)
+    // (quadrant 3) all seen.
+    let mut grid = Grid::new(R);
+    grid.fill(0..H, 0..R, pixel(1, NodeId::ROOT, 0.3));
+    let (x, y) = quadrant(1);
+    grid.fill(x, y, pixel(1, node(1, 0, 0), 0.2));
+    let (x, y) = quadrant(3);
+    grid.fill(x, y, pixel(1, node(2, 0, 0), 0.1));
+    let (links, stats) = s.decode(&grid, Variant::Hemicube);
+    assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (3, 2, 6));
+    assert_eq!(links.len(), 7);
+    // The root's pixels (two quarters) over the area 3/4 of its children other than (1, 0, 0).
+    for (x, y) in [(1, 0), (0, 1), (1, 1)] {
+        let l = link(&links, 1, node(1, x, y));
+        assert!(l.fill_in);
+        assert!(close(l.pixel_ff, 2.0 * quarter_ff() / 0.75, PIXEL_TOL));
+    }
+    // (1, 0, 0)'s pixels over the area 3/16 of its children other than (2, 0, 0).
+    for (x, y) in [(1, 0), (0, 1), (1, 1)] {
+        let l = link(&links, 1, node(2, x, y));
+        assert!(l.fill_in);
+        assert!(close(l.pixel_ff, quarter_ff() / (3.0 / 16.0), PIXEL_TOL));
+    }
+    let l = link(&links, 1, node(2, 0, 0));
+    assert!(!l.fill_in && close(l.pixel_ff, quarter_ff() * 16.0, PIXEL_TOL));
+
+    // The root and one grandchild (2, 3, 3): the fill-ins are the maximal nodes holding no
+    // seen descendant, three at level 1 and three at level 2, over 3/4 + 3/16 = 15/16.
+    let mut grid = Grid::new(R);
+    grid.fill(0..H, 0..R, pixel(1, NodeId::ROOT, 0.3));
+    let (x, y) = quadrant(1);
+    grid.fill(x, y, pixel(1, node(2, 3, 3), 0.1));
+    let (links, stats) = s.decode(&grid, Variant::Hemicube);
+    assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (2, 1, 6));
+    let mut fills: Vec<NodeId> = links.iter().filter(|l| l.fill_in).map(|l| l.node).collect();
+    fills.sort();
+    let mut expected = vec![
+        node(1, 0, 0),
+        node(1, 1, 0),
+        node(1, 0, 1),
+        node(2, 2, 2),
+        node(2, 3, 2),
+        node(2, 2, 3),
+    ];
+    expected.sort();
+    assert_eq!(fills, expected);
+    for l in links.iter().filter(|l| l.fill_in) {
+        assert!(close(l.pixel_ff, 2.0 * quarter_ff() / (15.0 / 16.0), PIXEL_TOL));
+    }
+}
+
+#[test]
+fn ids_that_name_no_node_count_as_invalid_pixels() {
+    let s = Setup::parallel();
+    let mut grid = Grid::new(R);
+    let bad = [
+        // Polygon IDs past the last polygon (3 polygons: IDs 1 to 3).
+        [4.0, 0.0, 0.0, 0.5],
+        [1e6, 0.0, 0.0, 0.5],
+        // Levels below the polygon's depth: 3 on a depth-2 square, 1 on the depth-0 one,
+        // and one past the encoding's limit.
+        [2.0, 0.0, 3.0, 0.5],
+        [3.0, 0.0, 1.0, 0.5],
+        [2.0, 0.0, 13.0, 0.5],
+        // Positions outside their level: level 1 holds 4 nodes, level 2 holds 16.
+        [2.0, 4.0, 1.0, 0.5],
+        [2.0, 16.0, 2.0, 0.5],
+    ];
+    for (i, px) in bad.iter().enumerate() {
+        // Each bad ID on two pixels in a row: counted per pixel, not per ID.
+        grid.fill(2 * i as u32..2 * i as u32 + 2, 0..1, *px);
+    }
+    // A valid pixel after them, the last node of level 2, decodes as usual.
+    grid.set(40, 0, pixel(1, node(2, 3, 3), 0.5));
+    let (links, stats) = s.decode(&grid, Variant::Hemicube);
+    assert_eq!(stats.invalid, 2 * bad.len());
+    assert_eq!(stats.pixels, 2 * bad.len() + 1);
+    assert_eq!(links.len(), 1);
+    assert!(!link(&links, 1, node(2, 3, 3)).fill_in);
+}
+
+#[test]
+fn non_integral_negative_and_nan_ids_count_as_invalid_pixels() {
+    // A driver bug could write any float: none of these may alias a node (1.5 truncated to
+    // polygon 0, level 0.5 to the root) or underflow (0.5 - 1 in usize).
+    let s = Setup::parallel();
+    let good = pixel(1, node(1, 1, 0), 0.5);
+    let with = |channel: usize, v: f32| {
+        let mut px = good;
+        px[channel] = v;
+        px
+    };
+    let mut bad = Vec::new();
+    for v in [1.5, 0.5, 2.25, -1.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        bad.push(with(0, v));
+    }
+    for v in [0.5, 1.5, -1.0, f32::NAN, f32::INFINITY] {
+        bad.push(with(1, v));
+        bad.push(with(2, v));
+    }
+    let mut grid = Grid::new(R);
+    for (i, &px) in bad.iter().enumerate() {
+        grid.set(i as u32, 0, px);
+    }
+    // Negative zero is zero: no receiver, not a pixel at all.
+    grid.set(R, 1, with(0, -0.0));
+    let (links, stats) = s.decode(&grid, Variant::Hemicube);
+    assert_eq!(links, Vec::new(), "aliased pixels linked");
+    assert_eq!(stats.invalid, bad.len());
+    assert_eq!(stats.pixels, bad.len());
+    assert_eq!(stats.nodes_seen, 0);
+
+    // Each bad pixel alone beside good ones: the good ones keep their value.
+    for &px in &bad {
+        let mut grid = Grid::new(R);
+        let (x, y) = quadrant(1);
+        grid.fill(x, y, good);
+        grid.set(0, 0, px);
+        let (links, stats) = s.decode(&grid, Variant::Hemicube);
+        assert_eq!(stats.invalid, 1, "{px:?}");
+        assert_eq!(links.len(), 1, "{px:?}");
+        assert!(close(link(&links, 1, node(1, 1, 0)).pixel_ff, 4.0 * quarter_ff(), PIXEL_TOL));
+    }
+}
+
+#[test]
+fn a_negative_or_nan_analytic_value_counts_as_zero() {
+    // Form factors are signed (the back of the shooter gives < 0); a link uses the physical
+    // value, at least 0. NaN, a driver bug, must not reach the solution either.
+    let s = Setup::parallel();
+    for a in [-0.25, f32::NAN] {
+        let mut grid = Grid::new(R);
+        grid.fill_all(pixel(1, NodeId::ROOT, a));
+        let (links, _) = s.decode(&grid, Variant::Analytic);
+        let l = link(&links, 1, NodeId::ROOT);
+        assert_eq!((l.analytic_ff, l.form_factor), (0.0, 0.0), "a = {a}");
+    }
+}
+
+/// Paints the given level-1 and level-2 nodes of the receiver, one per 8 x 8 block of the top
+/// face, and returns the links' `partial` flags by node.
+fn partial_flags(s: &Setup, nodes: &[NodeId]) -> Vec<(NodeId, bool)> {
+    let mut grid = Grid::new(R);
+    for (i, &n) in nodes.iter().enumerate() {
+        let (bx, by) = (8 * (i as u32 % 8), 8 * (i as u32 / 8));
+        grid.fill(bx..bx + 8, by..by + 8, pixel(1, n, 0.5));
+    }
+    let (links, stats) = s.decode(&grid, Variant::Hybrid);
+    assert_eq!(stats.partial, links.iter().filter(|l| l.partial).count());
+    nodes.iter().map(|&n| (n, link(&links, 1, n).partial)).collect()
+}
+
+#[test]
+fn a_node_is_partial_when_a_facing_neighbour_was_untouched() {
+    let s = Setup::parallel();
+    // Every level-1 node seen: every neighbour touched, none partial.
+    let all = [node(1, 0, 0), node(1, 1, 0), node(1, 0, 1), node(1, 1, 1)];
+    for (n, p) in partial_flags(&s, &all) {
+        assert!(!p, "{n:?}");
+    }
+    // Only the bottom row: each has an unseen neighbour above it.
+    for (n, p) in partial_flags(&s, &all[..2]) {
+        assert!(p, "{n:?}");
+    }
+    // A lone leaf in the middle: all four neighbours unseen.
+    assert_eq!(partial_flags(&s, &[node(2, 1, 1)]), vec![(node(2, 1, 1), true)]);
+    // Neighbours touched through a descendant: (1, 1, 0) holds the seen (2, 2, 0) and
+    // (1, 0, 1) the seen (2, 0, 2), so (1, 0, 0) is not partial. (2, 2, 0) is: its neighbour
+    // (2, 3, 0) was not seen, nor its ancestor (1, 1, 0) (covered by (2, 2, 0) is not seen).
+    let flags = partial_flags(&s, &[node(1, 0, 0), node(2, 2, 0), node(2, 0, 2)]);
+    assert_eq!(flags[0], (node(1, 0, 0), false));
+    assert_eq!(flags[1], (node(2, 2, 0), true));
+    // Neighbours touched through a seen ancestor: the root seen with its leaf (2, 0, 0), whose
+    // neighbours (2, 1, 0) and (2, 0, 1) lie under the root. The root has no neighbours.
+    let mut grid = Grid::new(R);
+    grid.fill(0..H, 0..R, pixel(1, NodeId::ROOT, 0.5));
+    grid.fill(H..R, 0..R, pixel(1, node(2, 0, 0), 0.5));
+    let (links, stats) = s.decode(&grid, Variant::Hybrid);
+    assert!(!link(&links, 1, node(2, 0, 0)).partial);
+    assert!(links.iter().all(|l| !l.partial));
+    assert_eq!(stats.partial, 0);
+}
+
+#[test]
+fn a_neighbour_behind_the_shooter_does_not_make_a_node_partial() {
+    // A unit emitter at z = 1 facing down (depth 0), and a wall 1 wide and 2 high in the plane
+    // y = 2 facing -y (u along x, v along z; depth 1). The wall's upper nodes, centred at
+    // z = 1.5, are behind the shooter's plane: they cannot be seen and do not count.
+    let s = Setup::new(
+        vec![
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                0.0,
+                1.0,
+                0,
+            ),
+            quad(
+                [[0., 2., 0.], [1., 2., 0.], [1., 2., 2.], [0., 2., 2.]],
+                0.5,
+                0.0,
+                1,
+            ),
+        ],
+        1.0,
+    );
+    assert_eq!((s.hierarchy.depth(0), s.hierarchy.depth(1)), (0, 1));
+    let lower = [node(1, 0, 0), node(1, 1, 0)];
+    for (n, p) in partial_flags(&s, &lower) {
+        assert!(!p, "{n:?}");
+    }
+    // One lower node alone: its lower neighbour faces the shooter and was not seen.
+    assert_eq!(partial_flags(&s, &lower[..1]), vec![(lower[0], true)]);
+}
+
+#[test]
+fn each_variant_chooses_its_form_factor_and_the_clamp_caps_partial_nodes() {
+    let s = Setup::parallel();
+    // Each node covers a top-face quadrant, so its pixel-counted value is 4 x B-3(1, 1, 1),
+    // about 0.554 (shooter area 1, node area 1/4); the analytic values are set on both sides.
+    let p = 4.0 * quarter_ff();
+    let analytic = [0.25f32, 0.75, 0.25, 0.75];
+    let nodes = [node(1, 0, 0), node(1, 1, 0), node(1, 0, 1), node(1, 1, 1)];
+    let paint = |count: usize| {
+        let mut grid = Grid::new(R);
+        for q in 0..count {
+            let (x, y) = quadrant(q);
+            grid.fill(x, y, pixel(1, nodes[q], analytic[q]));
+        }
+        grid
+    };
+    // Two nodes: both partial (the row above is unseen). Four: none partial.
+    for (count, partial) in [(2, true), (4, false)] {
+        let grid = paint(count);
+        for variant in Variant::ALL {
+            let (links, stats) = s.decode(&grid, variant);
+            assert_eq!(links.len(), count);
+            let is_partial = partial && variant.needs_occlusion();
+            assert_eq!(stats.partial, if is_partial { count } else { 0 }, "{variant:?}");
+            for q in 0..count {
+                let l = link(&links, 1, nodes[q]);
+                let a = f64::from(analytic[q]);
+                assert!(close(l.pixel_ff, p, PIXEL_TOL));
+                assert_eq!(l.analytic_ff, a);
+                assert_eq!(l.partial, is_partial, "{variant:?} {q}");
+                let expected = match variant {
+                    Variant::Hemicube => l.pixel_ff,
+                    Variant::Analytic => a,
+                    Variant::Hybrid if partial => l.pixel_ff,
+                    // 0.25 < 0.554: the analytic value caps; 0.75 > 0.554: the pixels stand.
+                    Variant::HybridClamp if partial => {
+                        if a < p {
+                            a
+                        } else {
+                            l.pixel_ff
+                        }
+                    }
+                    Variant::Hybrid | Variant::HybridClamp => a,
+                };
+                assert_eq!(l.form_factor, expected, "{variant:?} {q}");
+            }
+        }
+    }
+    // Without the occlusion pass (a shot proven to see no occluder) nothing is partial and the
+    // hybrids take the analytic value.
+    let grid = paint(2);
+    for variant in [Variant::Hybrid, Variant::HybridClamp] {
+        let (links, stats) = s.decode_with(&grid, &s.shot(0, NodeId::ROOT), variant, false);
+        assert_eq!(stats.partial, 0);
+        for q in 0..2 {
+            let l = link(&links, 1, nodes[q]);
+            assert!(!l.partial);
+            assert_eq!(l.form_factor, f64::from(analytic[q]));
+        }
+    }
+}
+
+#[test]
+fn a_shot_forgets_the_nodes_of_the_shots_before_even_across_the_epoch_wrap() {
+    let s = Setup::parallel();
+    let shot = s.shot(0, NodeId::ROOT);
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    let mut links = Vec::new();
+    let mut run = |decoder: &mut Decoder, grid: &Grid| {
+        let stats = decoder.decode(
+            &grid.readback(),
+            &shot,
+            &s.hierarchy,
+            &s.scene,
+            Variant::Hemicube,
+            &mut links,
+        );
+        (links.clone(), stats)
+    };
+    // Shot 1 sees the leaf (2, 0, 0): it covers (1, 0, 0).
+    let mut first = Grid::new(R);
+    first.fill_all(pixel(1, node(2, 0, 0), 0.5));
+    // Shot 2 sees (1, 0, 0) alone: a plain link, not split by shot 1's leaf.
+    let mut second = Grid::new(R);
+    let (x, y) = quadrant(0);
+    second.fill(x, y, pixel(1, node(1, 0, 0), 0.5));
+    let check = |(links, stats): (Vec<Link>, DecodeStats)| {
+        assert_eq!((stats.merged, stats.fill_ins), (0, 0));
+        assert_eq!(links.len(), 1);
+        let l = link(&links, 1, node(1, 0, 0));
+        assert!(close(l.pixel_ff, 4.0 * quarter_ff(), PIXEL_TOL));
+    };
+    run(&mut decoder, &first);
+    check(run(&mut decoder, &second));
+    // Again with the epoch about to wrap: stamps from the first epoch must not look current
+    // after it (the first shot above left (1, 0, 0) covered at epoch 1).
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    run(&mut decoder, &first);
+    assert_eq!(decoder.epoch, 1);
+    decoder.epoch = u32::MAX;
+    check(run(&mut decoder, &second));
+    assert_eq!(decoder.epoch, 1);
+}
