@@ -79,7 +79,11 @@ impl Setup {
             0.25,
         );
         assert_eq!(
-            (s.hierarchy.depth(0), s.hierarchy.depth(1), s.hierarchy.depth(2)),
+            (
+                s.hierarchy.depth(0),
+                s.hierarchy.depth(1),
+                s.hierarchy.depth(2)
+            ),
             (2, 2, 0)
         );
         s
@@ -150,7 +154,9 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 /// B-3 by superposing the four rectangles that meet above the origin (signed extents).
 fn rectangle_ff(s0: f64, s1: f64, t0: f64, t1: f64) -> f64 {
     // The rectangle [0, a] x [0, b] with signed a, b: B-3 is odd in each extent.
-    let corner = |a: f64, b: f64| a.signum() * b.signum() * element_to_corner_rectangle(a.abs(), b.abs(), 1.0);
+    let corner = |a: f64, b: f64| {
+        a.signum() * b.signum() * element_to_corner_rectangle(a.abs(), b.abs(), 1.0)
+    };
     corner(s1, t1) - corner(s0, t1) - corner(s1, t0) + corner(s0, t0)
 }
 
@@ -182,7 +188,10 @@ fn under_emitter_ff(x: f64, y: f64) -> f64 {
 /// Top-face quadrants: columns and rows.
 fn quadrant(q: usize) -> (Range<u32>, Range<u32>) {
     let (x, y) = (q % 2, q / 2);
-    (x as u32 * H..(x as u32 + 1) * H, y as u32 * H..(y as u32 + 1) * H)
+    (
+        x as u32 * H..(x as u32 + 1) * H,
+        y as u32 * H..(y as u32 + 1) * H,
+    )
 }
 
 #[test]
@@ -201,10 +210,18 @@ fn a_lone_node_gets_the_form_factor_of_its_pixels_scaled_by_the_areas() {
         assert_eq!(links.len(), 1);
         let l = link(&links, 1, n);
         let expected = quarter_ff() * 0.25 / 0.25;
-        assert!(close(l.pixel_ff, expected, PIXEL_TOL), "{} vs {expected}", l.pixel_ff);
+        assert!(
+            close(l.pixel_ff, expected, PIXEL_TOL),
+            "{} vs {expected}",
+            l.pixel_ff
+        );
         assert_eq!(l.analytic_ff, f64::from(0.3f32));
         assert!(!l.fill_in && !l.partial);
-        let chosen = if variant == Variant::Hemicube { l.pixel_ff } else { l.analytic_ff };
+        let chosen = if variant == Variant::Hemicube {
+            l.pixel_ff
+        } else {
+            l.analytic_ff
+        };
         assert_eq!(l.form_factor, chosen);
         assert_eq!(stats.pixels, (H * H) as usize);
         assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (1, 0, 0));
@@ -216,7 +233,11 @@ fn a_lone_node_gets_the_form_factor_of_its_pixels_scaled_by_the_areas() {
     let mut grid = Grid::new(R);
     grid.fill_all(pixel(1, NodeId::ROOT, 0.5));
     let (links, _) = s.decode(&grid, Variant::Hemicube);
-    assert!(close(link(&links, 1, NodeId::ROOT).pixel_ff, 1.0, PIXEL_TOL));
+    assert!(close(
+        link(&links, 1, NodeId::ROOT).pixel_ff,
+        1.0,
+        PIXEL_TOL
+    ));
 
     // One side face: a rectangle of width 2 and height 1 standing on the horizon at distance 1,
     // exact value from the f64 twin. Its pixels are weighted by height, unlike the top face's.
@@ -237,7 +258,11 @@ fn a_lone_node_gets_the_form_factor_of_its_pixels_scaled_by_the_areas() {
         grid.fill(x0..x0 + w, y0..y0 + h, pixel(1, node(2, 3, 3), 0.5));
         let (links, _) = s.decode(&grid, Variant::Hemicube);
         let l = link(&links, 1, node(2, 3, 3));
-        assert!(close(l.pixel_ff, side * 16.0, PIXEL_TOL), "face {face}: {}", l.pixel_ff);
+        assert!(
+            close(l.pixel_ff, side * 16.0, PIXEL_TOL),
+            "face {face}: {}",
+            l.pixel_ff
+        );
     }
 }
 
@@ -272,7 +297,11 @@ fn finest_wins_and_the_coarse_nodes_pixels_fill_the_rest_of_its_area() {
             assert!(close(f.pixel_ff, quarter_ff() / (3.0 / 16.0), PIXEL_TOL));
             let centre = (f64::from(fx) * 0.25 + 0.125, f64::from(fy) * 0.25 + 0.125);
             let exact = under_emitter_ff(centre.0, centre.1);
-            assert!(close(f.analytic_ff, exact, 1e-12), "{} vs {exact}", f.analytic_ff);
+            assert!(
+                close(f.analytic_ff, exact, 1e-12),
+                "{} vs {exact}",
+                f.analytic_ff
+            );
             if variant == Variant::Analytic {
                 assert!(!f.partial);
                 assert_eq!(f.form_factor, f.analytic_ff);
@@ -345,7 +374,11 @@ fn finest_wins_down_a_chain_and_around_a_distant_descendant() {
     expected.sort();
     assert_eq!(fills, expected);
     for l in links.iter().filter(|l| l.fill_in) {
-        assert!(close(l.pixel_ff, 2.0 * quarter_ff() / (15.0 / 16.0), PIXEL_TOL));
+        assert!(close(
+            l.pixel_ff,
+            2.0 * quarter_ff() / (15.0 / 16.0),
+            PIXEL_TOL
+        ));
     }
 }
 
@@ -391,7 +424,15 @@ fn non_integral_negative_and_nan_ids_count_as_invalid_pixels() {
         px
     };
     let mut bad = Vec::new();
-    for v in [1.5, 0.5, 2.25, -1.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+    for v in [
+        1.5,
+        0.5,
+        2.25,
+        -1.0,
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    ] {
         bad.push(with(0, v));
     }
     for v in [0.5, 1.5, -1.0, f32::NAN, f32::INFINITY] {
@@ -419,7 +460,11 @@ fn non_integral_negative_and_nan_ids_count_as_invalid_pixels() {
         let (links, stats) = s.decode(&grid, Variant::Hemicube);
         assert_eq!(stats.invalid, 1, "{px:?}");
         assert_eq!(links.len(), 1, "{px:?}");
-        assert!(close(link(&links, 1, node(1, 1, 0)).pixel_ff, 4.0 * quarter_ff(), PIXEL_TOL));
+        assert!(close(
+            link(&links, 1, node(1, 1, 0)).pixel_ff,
+            4.0 * quarter_ff(),
+            PIXEL_TOL
+        ));
     }
 }
 
@@ -447,7 +492,10 @@ fn partial_flags(s: &Setup, nodes: &[NodeId]) -> Vec<(NodeId, bool)> {
     }
     let (links, stats) = s.decode(&grid, Variant::Hybrid);
     assert_eq!(stats.partial, links.iter().filter(|l| l.partial).count());
-    nodes.iter().map(|&n| (n, link(&links, 1, n).partial)).collect()
+    nodes
+        .iter()
+        .map(|&n| (n, link(&links, 1, n).partial))
+        .collect()
 }
 
 #[test]
@@ -463,7 +511,10 @@ fn a_node_is_partial_when_a_facing_neighbour_was_untouched() {
         assert!(p, "{n:?}");
     }
     // A lone leaf in the middle: all four neighbours unseen.
-    assert_eq!(partial_flags(&s, &[node(2, 1, 1)]), vec![(node(2, 1, 1), true)]);
+    assert_eq!(
+        partial_flags(&s, &[node(2, 1, 1)]),
+        vec![(node(2, 1, 1), true)]
+    );
     // Neighbours touched through a descendant: (1, 1, 0) holds the seen (2, 2, 0) and
     // (1, 0, 1) the seen (2, 0, 2), so (1, 0, 0) is not partial. (2, 2, 0) is: its neighbour
     // (2, 3, 0) was not seen, nor its ancestor (1, 1, 0) (covered by (2, 2, 0) is not seen).
@@ -535,7 +586,11 @@ fn each_variant_chooses_its_form_factor_and_the_clamp_caps_partial_nodes() {
             let (links, stats) = s.decode(&grid, variant);
             assert_eq!(links.len(), count);
             let is_partial = partial && variant.needs_occlusion();
-            assert_eq!(stats.partial, if is_partial { count } else { 0 }, "{variant:?}");
+            assert_eq!(
+                stats.partial,
+                if is_partial { count } else { 0 },
+                "{variant:?}"
+            );
             for q in 0..count {
                 let l = link(&links, 1, nodes[q]);
                 let a = f64::from(analytic[q]);

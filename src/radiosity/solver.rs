@@ -485,3 +485,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
 fn vertex_count(scene: &Scene, p: usize) -> u64 {
     3 * scene.polygons[p].triangle_count() as u64
 }
+
+#[cfg(test)]
+#[path = "solver_tests.rs"]
+mod tests;

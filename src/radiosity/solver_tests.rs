@@ -1,0 +1,373 @@
+//! Solver tests without a device: the solver drives a [`FakeHemicube`] whose hand-painted
+//! grids link chosen nodes with chosen analytic form factors, so every update, residual and
+//! stop is known in closed form. Values are powers of two where possible, so most comparisons
+//! are exact.
+
+use super::*;
+use crate::radiosity::fake::{pixel, FakeHemicube, Grid, RequestLog};
+use crate::radiosity::node::NodeId;
+use crate::scene::Polygon;
+use glam::DVec3;
+
+/// Hemicube resolution of every shot (`min_res = max_res`), the smallest the settings allow.
+const R: u32 = 8;
+
+fn quad(c: [[f64; 3]; 4], rho: Rgb, e: Rgb) -> Polygon {
+    let c: Vec<DVec3> = c.iter().map(|p| DVec3::from_array(*p)).collect();
+    Polygon::new(&c, rho, e, 0)
+}
+
+/// Polygon 0: a unit square at z = 1 facing down; polygon 1: a unit square at z = 0 facing up.
+fn facing_squares(rho0: Rgb, e0: Rgb, rho1: Rgb) -> Scene {
+    Scene::from_polygons(
+        "facing",
+        vec![
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                rho0,
+                e0,
+            ),
+            quad(
+                [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+                rho1,
+                [0.0; 3],
+            ),
+        ],
+        vec!["o".into()],
+    )
+}
+
+/// Analytic links (the form factor is the pixel's `a` exactly), fixed R, and a patch size of
+/// `patch_size` with shooters as small as the hierarchy allows.
+fn settings(scene: &Scene, patch_size: f64) -> SolveSettings {
+    let mut s = SolveSettings::for_scene(scene);
+    s.hierarchy.patch_size = patch_size;
+    s.hierarchy.shooter_size = 0.0;
+    s.variant = Variant::Analytic;
+    s.max_res = R;
+    s.min_res = R;
+    s
+}
+
+/// A fake that shows, for a shot of polygon `p`, the root of polygon `1 - p` in every pixel
+/// with analytic form factor `ff`: two facing squares passing power back and forth.
+fn ping_pong(ff: f32) -> FakeHemicube<'static> {
+    FakeHemicube::from_fn(R, move |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        g.fill_all(pixel(1 - shot.polygon, NodeId::ROOT, ff));
+        g
+    })
+}
+
+fn make_solver<'s>(
+    scene: &'s Scene,
+    settings: SolveSettings,
+    fake: FakeHemicube<'static>,
+) -> (Solver<'s, FakeHemicube<'static>>, RequestLog) {
+    let log = fake.log();
+    let hierarchy = Hierarchy::new(scene, &settings.hierarchy).unwrap();
+    (Solver::new(scene, hierarchy, fake, settings).unwrap(), log)
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * b.abs().max(1.0)
+}
+
+#[test]
+fn one_shot_adds_rho_db_f_to_each_link_and_clears_the_shooter() {
+    // Emission and reflectance differ per channel, so a channel mix-up shows.
+    let e = [1.0, 2.0, 4.0];
+    let rho = [0.5, 0.25, 0.75];
+    let scene = facing_squares([0.0; 3], e, rho);
+    // Patch 1/2: both squares get depth 1; shooter size 0: the shooter descends to a quarter.
+    let s = settings(&scene, 0.5);
+    let (a, b) = (NodeId::new(1, 0, 0), NodeId::new(1, 1, 1));
+    let fake = FakeHemicube::from_fn(R, move |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        g.fill(0..R, 0..R / 2, pixel(1, a, 0.25));
+        g.fill(0..R, R / 2..R, pixel(1, b, 0.125));
+        g
+    });
+    let (mut solver, log) = make_solver(&scene, s, fake);
+    assert_eq!(solver.hierarchy.depth(1), 1);
+    let record = solver.step().unwrap().unwrap().clone();
+
+    // The four quarters of the emitter have equal power; the first one is chosen.
+    let shooter = NodeId::new(1, 0, 0);
+    assert_eq!((record.polygon, record.level, record.res), (0, 1, R));
+    assert_eq!(record.power, [0.25, 0.5, 1.0]);
+    assert_eq!(record.links, 2);
+    let shots = log.shots();
+    assert_eq!(shots.len(), 1);
+    let shot = &shots[0];
+    assert_eq!((shot.polygon, shot.node, shot.res), (0, shooter, R));
+    assert_eq!(shot.area, 0.25);
+    assert_eq!(shot.centre, DVec3::new(0.25, 0.25, 1.0));
+    assert_eq!(shot.normal, DVec3::new(0.0, 0.0, -1.0));
+    // Leave-out is on by default: the shot was culled.
+    assert!(log.requests()[0].culling.is_some());
+
+    // dI = rho * dB * F per channel, dB = E.
+    for (node, f) in [(a, 0.25), (b, 0.125)] {
+        let expected: Rgb = std::array::from_fn(|k| rho[k] * e[k] * f);
+        assert_eq!(solver.hierarchy.unpushed(1, node), expected, "{node:?}");
+    }
+    for node in [NodeId::new(1, 1, 0), NodeId::new(1, 0, 1), NodeId::ROOT] {
+        assert_eq!(solver.hierarchy.unpushed(1, node), [0.0; 3]);
+    }
+    // The same rule over the links as the decode reported them.
+    for l in solver.last_links() {
+        let d = solver.hierarchy.unpushed(l.polygon, l.node);
+        for k in 0..3 {
+            assert_eq!(d[k], rho[k] * e[k] * l.form_factor);
+        }
+    }
+
+    // The shooter's unshot radiosity is gone; the other three quarters keep E.
+    assert_eq!(solver.hierarchy.unshot(0, shooter), [0.0; 3]);
+    for node in [
+        NodeId::new(1, 1, 0),
+        NodeId::new(1, 0, 1),
+        NodeId::new(1, 1, 1),
+    ] {
+        assert_eq!(solver.hierarchy.unshot(0, node), e);
+    }
+    assert_eq!(solver.hierarchy.polygon_unshot_power(0), [0.75, 1.5, 3.0]);
+    // Unshot over emitted: 3/4 of the emitter's 7, plus what the receiver got, area 1/4 each:
+    // 1/4 (0.125 + 0.125 + 0.75) + 1/4 (0.0625 + 0.0625 + 0.375) = 0.375.
+    assert!(close(record.unshot_fraction, (5.25 + 0.375) / 7.0, 1e-14));
+}
+
+#[test]
+fn links_with_no_form_factor_or_to_black_polygons_change_nothing() {
+    let scene = Scene::from_polygons(
+        "black",
+        vec![
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                [0.0; 3],
+                [1.0; 3],
+            ),
+            quad(
+                [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+                [0.5; 3],
+                [0.0; 3],
+            ),
+            // Neither emits nor reflects.
+            quad(
+                [[2., 0., 0.], [3., 0., 0.], [3., 1., 0.], [2., 1., 0.]],
+                [0.0; 3],
+                [0.0; 3],
+            ),
+        ],
+        vec!["o".into()],
+    );
+    let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        // A negative analytic value (the receiver's back) counts as 0.
+        g.fill(0..R, 0..R / 2, pixel(1, NodeId::ROOT, -0.5));
+        g.fill(0..R, R / 2..R, pixel(2, NodeId::ROOT, 0.5));
+        g
+    });
+    let (mut solver, _) = make_solver(&scene, settings(&scene, 2.0), fake);
+    solver.step().unwrap().unwrap();
+    assert_eq!(solver.last_links().len(), 2);
+    assert_eq!(solver.hierarchy.unpushed(1, NodeId::ROOT), [0.0; 3]);
+    assert_eq!(solver.hierarchy.unpushed(2, NodeId::ROOT), [0.0; 3]);
+    assert_eq!(solver.hierarchy.reflected_power(), [0.0; 3]);
+    assert_eq!(solver.left_out.updates_skipped, 1);
+    // Nothing was received, the emitter has shot: nothing is left.
+    assert!(solver.done());
+    assert!(solver.step().unwrap().is_none());
+}
+
+#[test]
+fn overshooting_sends_the_ambient_share_ahead_and_leaves_it_as_debt() {
+    // Emitter rho 1/2 (it must reflect to overshoot), receiver rho 1/4, unit areas, depth 0.
+    let scene = facing_squares([0.5; 3], [1.0; 3], [0.25; 3]);
+    let mut s = settings(&scene, 2.0);
+    s.overshoot = true;
+    let (mut solver, _) = make_solver(&scene, s, ping_pong(0.5));
+
+    // Shot 1, the emitter: unshot 1 over total area 2, mean rho (1/2 + 1/4) / 2 = 3/8, so the
+    // ambient unshot radiosity is 1 / 2 / (1 - 3/8) = 0.8; the emitter sends 1 + 0.5 * 0.8 and
+    // keeps -0.4.
+    solver.step().unwrap().unwrap();
+    let sent = 1.0 + 0.5 * 0.8;
+    for k in 0..3 {
+        assert!(close(
+            solver.hierarchy.unshot(0, NodeId::ROOT)[k],
+            -0.4,
+            1e-15
+        ));
+        assert!(close(
+            solver.hierarchy.polygon_unshot_power(0)[k],
+            -0.4,
+            1e-15
+        ));
+        assert!(close(
+            solver.hierarchy.unpushed(1, NodeId::ROOT)[k],
+            0.25 * sent * 0.5,
+            1e-15
+        ));
+    }
+    // Shot 2, the receiver (0.175 against a debt of 0.4, ranked at 1/16 of it): the scene's
+    // unshot power is negative, so there is no ambient share to send ahead.
+    let r = solver.step().unwrap().unwrap();
+    assert_eq!(r.polygon, 1);
+    assert_eq!(solver.hierarchy.unshot(1, NodeId::ROOT), [0.0; 3]);
+    let back = 0.5 * (0.25 * sent * 0.5) * 0.5;
+    // Shot 3, the emitter in debt, -0.4 + 0.04375: a negative shooter shoots exactly what it
+    // holds and is left with nothing.
+    let r = solver.step().unwrap().unwrap();
+    assert_eq!(r.polygon, 0);
+    for k in 0..3 {
+        assert!(close(r.power[k], -0.4 + back, 1e-15));
+    }
+    assert_eq!(solver.hierarchy.unshot(0, NodeId::ROOT), [0.0; 3]);
+    for k in 0..3 {
+        let d = solver.hierarchy.unpushed(1, NodeId::ROOT)[k];
+        assert!(close(d, 0.25 * (-0.4 + back) * 0.5, 1e-15), "{d}");
+    }
+}
+
+#[test]
+fn relaxation_sends_omega_db_and_leaves_one_minus_omega_db() {
+    // Reflectance 0.9 in channels 0 and 2, 0.5 in channel 1; every shot lands entirely on the
+    // other square (F = 1, equal areas), so the returned fraction of a shot is rho.
+    let rho = [0.9, 0.5, 0.9];
+    let scene = facing_squares(rho, [1.0; 3], rho);
+    let mut s = settings(&scene, 2.0);
+    s.relax = true;
+    let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
+    // Before the first shot there is no estimate: omega = 1, nothing left behind.
+    assert_eq!(solver.relaxation(), [1.0; 3]);
+    solver.step().unwrap().unwrap();
+    assert_eq!(solver.hierarchy.unshot(0, NodeId::ROOT), [0.0; 3]);
+    assert_eq!(solver.hierarchy.unpushed(1, NodeId::ROOT), rho);
+
+    // mu = 0.9: omega = 1 + 0.9 (2 / (1 + sqrt(1 - 0.81)) - 1). mu = 0.5 is below the
+    // stiffness threshold 0.85: omega = 1.
+    let omega = 1.0 + 0.9 * (2.0 / (1.0 + 0.19f64.sqrt()) - 1.0);
+    let expected = [omega, 1.0, omega];
+    let got = solver.relaxation();
+    for k in 0..3 {
+        assert!(close(got[k], expected[k], 1e-14), "{got:?}");
+    }
+    // Shot 2, the receiver with dB = rho: it sends omega dB and keeps (1 - omega) dB.
+    let r = solver.step().unwrap().unwrap();
+    assert_eq!(r.polygon, 1);
+    let left = solver.hierarchy.unshot(1, NodeId::ROOT);
+    let back = solver.hierarchy.unpushed(0, NodeId::ROOT);
+    for k in 0..3 {
+        assert!(
+            close(left[k], (1.0 - expected[k]) * rho[k], 1e-15),
+            "{left:?}"
+        );
+        assert!(
+            close(back[k], rho[k] * expected[k] * rho[k], 1e-15),
+            "{back:?}"
+        );
+    }
+    assert_eq!(left[1], 0.0);
+    assert!(left[0] < 0.0);
+}
+
+/// Shots taken by `run` on two facing squares of reflectance `rho` exchanging everything
+/// (F = 1): after n shots the unshot fraction is `rho^n`.
+fn shots_run(rho: f64, shots: Option<usize>, until: Option<f64>) -> usize {
+    let scene = facing_squares([rho; 3], [1.0; 3], [rho; 3]);
+    let mut s = settings(&scene, 2.0);
+    s.shots = shots;
+    s.until = until;
+    let (mut solver, log) = make_solver(&scene, s, ping_pong(1.0));
+    let mut seen = 0;
+    solver.run(|_| seen += 1).unwrap();
+    assert_eq!(seen, solver.history.len());
+    assert_eq!(log.len(), solver.history.len());
+    solver.history.len()
+}
+
+#[test]
+fn the_stop_rules_stop_when_they_say() {
+    // rho = 1/2: the unshot fraction after n shots is exactly 2^-n.
+    let scene = facing_squares([0.5; 3], [1.0; 3], [0.5; 3]);
+    let mut s = settings(&scene, 2.0);
+    s.shots = Some(5);
+    let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
+    solver.run(|_| {}).unwrap();
+    let fractions: Vec<f64> = solver.history.iter().map(|r| r.unshot_fraction).collect();
+    assert_eq!(fractions, vec![0.5, 0.25, 0.125, 0.0625, 0.03125]);
+
+    // `shots` alone: exactly that many (until is then 0).
+    assert_eq!(shots_run(0.5, Some(3), None), 3);
+    // `until` alone: the first shot at or below it: 2^-4 <= 0.1 < 2^-3; 2^-3 itself stops.
+    assert_eq!(shots_run(0.5, None, Some(0.1)), 4);
+    assert_eq!(shots_run(0.5, None, Some(0.125)), 3);
+    // Both: whichever comes first.
+    assert_eq!(shots_run(0.5, Some(10), Some(0.1)), 4);
+    assert_eq!(shots_run(0.5, Some(2), Some(0.1)), 2);
+    // Neither: 1 % of the emitted power, 2^-7 <= 0.01 < 2^-6.
+    assert_eq!(shots_run(0.5, None, None), 7);
+    // ... or 2,000 shots: at rho = 0.998 the fraction after 2,000 shots is 0.998^2000 = 0.018.
+    assert_eq!(shots_run(0.998, None, None), 2000);
+    // `until` alone has no 2,000-shot limit: 0.998^n <= 0.01 first at
+    // n = ceil(ln 0.01 / ln 0.998) = ceil(2300.3) = 2301.
+    assert_eq!(shots_run(0.998, None, Some(0.01)), 2301);
+    // A stop by `shots` still ends early when nothing is left: a black receiver.
+    let scene = facing_squares([0.0; 3], [1.0; 3], [0.0; 3]);
+    let mut s = settings(&scene, 2.0);
+    s.shots = Some(5);
+    let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.history.len(), 1);
+}
+
+#[test]
+fn greedy_choice_shoots_the_highest_unshot_power_first() {
+    // Three emitters, all black: power A E (channels summed) is 3 for the unit square, 1.5 for
+    // the small bright one (the highest radiosity, E = 2) and 6 for the large dim one.
+    let flat = |x0: f64, side: f64, e: f64| {
+        quad(
+            [
+                [x0, 0., 0.],
+                [x0 + side, 0., 0.],
+                [x0 + side, side, 0.],
+                [x0, side, 0.],
+            ],
+            [0.0; 3],
+            [e; 3],
+        )
+    };
+    let scene = Scene::from_polygons(
+        "three",
+        vec![
+            flat(0.0, 1.0, 1.0),
+            flat(2.0, 0.5, 2.0),
+            flat(3.0, 2.0, 0.5),
+        ],
+        vec!["o".into()],
+    );
+    let mut s = settings(&scene, 10.0);
+    // R between 8 and 64, growing with power: R^2 proportional to it.
+    s.max_res = 64;
+    s.min_res = 8;
+    s.hierarchy.leave_out = false;
+    let fake = FakeHemicube::from_fn(64, |shot: &Shot| Grid::new(shot.res));
+    let (mut solver, log) = make_solver(&scene, s.clone(), fake);
+    solver.run(|_| {}).unwrap();
+    let order: Vec<usize> = solver.history.iter().map(|r| r.polygon).collect();
+    assert_eq!(order, vec![2, 0, 1]);
+    let powers: Vec<Rgb> = solver.history.iter().map(|r| r.power).collect();
+    assert_eq!(powers, vec![[2.0; 3], [1.0; 3], [0.5; 3]]);
+    // 64 for the strongest; 64 sqrt(3/6) = 45.3, rounded to the even 46; 64 sqrt(1.5/6) = 32.
+    let res: Vec<u32> = log.shots().iter().map(|s| s.res).collect();
+    assert_eq!(res, vec![64, 46, 32]);
+    // Without leave-out every shot renders everything.
+    assert!(log.requests().iter().all(|r| r.culling.is_none()));
+
+    // A backend that cannot render the largest R is refused up front.
+    let small = FakeHemicube::from_fn(32, |shot: &Shot| Grid::new(shot.res));
+    let hierarchy = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+    assert!(Solver::new(&scene, hierarchy, small, s).is_err());
+}
