@@ -26,6 +26,16 @@ fn quad(c: [[f64; 3]; 4], rho: f64, e: f64, object: usize) -> Polygon {
     Polygon::new(&c, [rho; 3], [e; 3], object)
 }
 
+/// A unit emitter at z = 1 facing down, `E = 1`, black.
+fn emitter() -> Polygon {
+    quad(
+        [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+        0.0,
+        1.0,
+        0,
+    )
+}
+
 fn settings(patch_size: f64) -> HierarchySettings {
     HierarchySettings {
         patch_size,
@@ -57,12 +67,7 @@ impl Setup {
     fn parallel() -> Setup {
         let s = Setup::new(
             vec![
-                quad(
-                    [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
-                    0.0,
-                    1.0,
-                    0,
-                ),
+                emitter(),
                 quad(
                     [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
                     0.5,
@@ -539,12 +544,7 @@ fn a_neighbour_behind_the_shooter_does_not_make_a_node_partial() {
     // z = 1.5, are behind the shooter's plane: they cannot be seen and do not count.
     let s = Setup::new(
         vec![
-            quad(
-                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
-                0.0,
-                1.0,
-                0,
-            ),
+            emitter(),
             quad(
                 [[0., 2., 0.], [1., 2., 0.], [1., 2., 2.], [0., 2., 2.]],
                 0.5,
