@@ -113,12 +113,13 @@ fn id_limits_are_clear_errors() {
     let scene = parallel_squares(0.5);
     let mut s = settings(&scene, Variant::HybridClamp);
     s.hierarchy.max_level = 13;
-    let e = Hierarchy::new(&scene, &s.hierarchy)
-        .unwrap_err()
-        .to_string();
+    let err = Hierarchy::new(&scene, &s.hierarchy).unwrap_err();
+    let e = err.to_string();
     eprintln!("| max level 13 | clear error | {e} | | |");
     assert!(
-        e.contains("--max-level") && e.contains("13") && e.contains("12"),
+        matches!(err, miprad::Error::Setting { setting: miprad::Setting::MaxLevel, .. })
+            && e.contains("13")
+            && e.contains("12"),
         "{e}"
     );
     assert!(miprad::session::solve(&gpu(), &scene, &s, |_| {}).is_err());
@@ -141,9 +142,8 @@ fn id_limits_are_clear_errors() {
     assert!(5 * tree_size(12) > MAX_NODES);
     LARGEST.with(|l| l.set(0));
     let t = Instant::now();
-    let e = Hierarchy::new(&scene, &s.hierarchy)
-        .unwrap_err()
-        .to_string();
+    let err = Hierarchy::new(&scene, &s.hierarchy).unwrap_err();
+    let e = err.to_string();
     let largest = LARGEST.with(|l| l.get());
     eprintln!(
         "| 5 polygons at depth 12 ({} nodes) | clear error before allocating | {e}; largest allocation {largest} B, {:.1} ms | | |",
@@ -151,7 +151,8 @@ fn id_limits_are_clear_errors() {
         t.elapsed().as_secs_f64() * 1e3
     );
     assert!(
-        e.contains("--patch-size") && e.contains(&MAX_NODES.to_string()),
+        matches!(err, miprad::Error::Setting { setting: miprad::Setting::PatchSize, .. })
+            && e.contains(&MAX_NODES.to_string()),
         "{e}"
     );
     assert!(largest < MAX_NODES * 80 / 100, "allocated {largest} bytes");
