@@ -24,6 +24,9 @@ fn help_documents_the_commands() {
         "--max-aspect",
         "--relax",
         "--overshoot",
+        "--accel",
+        "--tolerance",
+        "--no-closure",
         "--report",
         "--validate",
     ] {
@@ -46,7 +49,7 @@ fn failures_are_one_error_line_and_exit_one() {
             &["bench", &cornell(), "--max-aspect", "nan"],
             "--max-aspect",
         ),
-        (&["solve", &cornell(), "--relax", "--overshoot"], "--relax"),
+        (&["solve", &cornell(), "--relax", "--overshoot"], "--accel"),
         (&["solve", &cornell(), "--hemicube", "7"], "--hemicube"),
         (&["solve", &cornell(), "--max-level", "13"], "--max-level"),
         (

@@ -496,7 +496,6 @@ fn render_command_writes_the_image_and_the_progressive_series() {
             "--height",
             "48",
             "--validate",
-            "--ambient",
         ])
         .arg("--report")
         .arg(&report)

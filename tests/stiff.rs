@@ -10,6 +10,8 @@
 
 mod common;
 
+use miprad::radiosity::solver::Acceleration;
+
 use common::*;
 use miprad::radiosity::decode::Variant;
 use miprad::radiosity::hierarchy::Hierarchy;
@@ -90,8 +92,13 @@ fn stiff_box(
     s.min_res = res;
     s.lod_bias = lod_bias;
     s.until = Some(1e-3);
-    s.overshoot = accel == Accel::Overshoot;
-    s.relax = accel == Accel::Relax;
+    s.accel = match accel {
+        Accel::Plain => Acceleration::Plain,
+        Accel::Overshoot => Acceleration::Overshoot,
+        Accel::Relax => Acceleration::Relax,
+    };
+    // The bound below is the unclosed method's (the paper's): its `s` is the links' own sum.
+    s.closure = false;
     let gpu = gpu();
     let mut session = miprad::session::Session::new(&gpu, &scene, &s).unwrap();
     let solver = &mut session.solver;

@@ -12,7 +12,7 @@ use miprad::radiosity::decode::Variant;
 use miprad::radiosity::formfactor::AcosMode;
 use miprad::radiosity::hierarchy::HierarchySettings;
 use miprad::radiosity::report::Report;
-use miprad::radiosity::solver::{ShotRecord, SolveSettings};
+use miprad::radiosity::solver::{Acceleration, ShotRecord, SolveSettings};
 use miprad::render::RenderSettings;
 use miprad::scene::{Camera, Scene};
 use miprad::vk::GpuDesc;
@@ -47,6 +47,14 @@ pub(crate) enum FfArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum AccelArg {
+    Auto,
+    Plain,
+    Overshoot,
+    Relax,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum AcosArg {
     Exact,
     Table,
@@ -57,10 +65,13 @@ pub(crate) struct SolveArgs {
     /// Stop after N shots.
     #[arg(long)]
     pub shots: Option<usize>,
-    #[arg(long, help = format!(
-        "Stop when unshot power falls to F times the emitted power [default with neither stop given: {} or {} shots]",
-        SolveSettings::DEFAULT_UNTIL, SolveSettings::DEFAULT_SHOT_CAP))]
+    /// Stop when unshot power falls to F times the emitted power.
+    #[arg(long)]
     pub until: Option<f64>,
+    #[arg(long, help = format!(
+        "Stop when the estimated error (unshot power amplified by the measured return fraction, over the total power) is at most F in every channel [default with no stop given: {}; at most {} shots]",
+        SolveSettings::DEFAULT_TOLERANCE, SolveSettings::DEFAULT_SHOT_CAP))]
+    pub tolerance: Option<f64>,
     /// Form-factor variant [default: hybrid-clamp].
     #[arg(long, value_enum)]
     pub ff: Option<FfArg>,
@@ -95,12 +106,18 @@ pub(crate) struct SolveArgs {
     /// Edge angles in the form factor: exact (atan2) or the paper's 2048-entry table [default: exact].
     #[arg(long, value_enum)]
     pub acos: Option<AcosArg>,
-    /// Accelerate convergence by overshooting (each shooter also sends its share of the ambient unshot radiosity).
+    /// Acceleration: auto (over-relaxation where the measured return fraction says the scene is stiff, overshooting elsewhere), plain shooting, overshoot or relax [default: auto].
+    #[arg(long, value_enum)]
+    pub accel: Option<AccelArg>,
+    /// The same as --accel overshoot.
     #[arg(long)]
     pub overshoot: bool,
-    /// Accelerate convergence by over-relaxation (shoot omega times the unshot radiosity, omega from the measured return fraction).
+    /// The same as --accel relax.
     #[arg(long)]
     pub relax: bool,
+    /// No energy closure: each shot's form factors as computed, losing what no pixel links (the paper's method).
+    #[arg(long)]
+    pub no_closure: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -117,13 +134,34 @@ pub(crate) struct SolveArgs {
 impl SolveArgs {
     /// The library's settings for `scene` with what the user gave on top. Not yet checked:
     /// [`SolveSettings::validate`] refuses out-of-range and contradictory values.
-    pub(crate) fn settings(&self, scene: &Scene) -> SolveSettings {
+    pub(crate) fn settings(&self, scene: &Scene) -> Result<SolveSettings> {
         let mut s = SolveSettings::for_scene(scene);
         s.shots = self.shots;
         s.until = self.until;
+        s.tolerance = self.tolerance;
         s.floor_shader = self.floor_shader;
-        s.overshoot = self.overshoot;
-        s.relax = self.relax;
+        s.closure = !self.no_closure;
+        let accel = [
+            self.accel.map(|a| match a {
+                AccelArg::Auto => Acceleration::Auto,
+                AccelArg::Plain => Acceleration::Plain,
+                AccelArg::Overshoot => Acceleration::Overshoot,
+                AccelArg::Relax => Acceleration::Relax,
+            }),
+            self.overshoot.then_some(Acceleration::Overshoot),
+            self.relax.then_some(Acceleration::Relax),
+        ];
+        let mut given = accel.iter().flatten();
+        if let Some(&a) = given.next() {
+            if let Some(&b) = given.find(|&&b| b != a) {
+                return Err(miprad::Error::setting(
+                    miprad::Setting::Acceleration,
+                    format!("{} and {} contradict each other", a.name(), b.name()),
+                )
+                .into());
+            }
+            s.accel = a;
+        }
         s.hierarchy.leave_out = !self.no_leave_out;
         if let Some(ff) = self.ff {
             s.variant = match ff {
@@ -161,14 +199,14 @@ impl SolveArgs {
         if let Some(a) = self.max_aspect {
             h.max_aspect = a;
         }
-        s
+        Ok(s)
     }
 
     /// Loads the scene, builds and checks the settings, and cuts the scene's elongated quads
     /// ([`miprad::session::mesh`]): what every solving command works on.
     pub(crate) fn load(&self, path: &Path) -> Result<(Scene, SolveSettings)> {
         let scene = load(path)?;
-        let settings = self.settings(&scene);
+        let settings = self.settings(&scene)?;
         settings.validate()?;
         Ok((miprad::session::mesh(&scene, &settings), settings))
     }
@@ -203,13 +241,13 @@ pub(crate) struct ImageArgs {
     /// Show each patch flat (nearest) instead of the bilinear reconstruction.
     #[arg(long)]
     pub show_patches: bool,
-    /// Add the unshot power as an ambient term (Cohen et al. 1988); off by default.
+    /// Do not add the unshot power as an ambient term (Cohen et al. 1988), which is shown by default while the solution is not converged (it vanishes as the solve converges).
     #[arg(long)]
-    pub ambient: bool,
+    pub no_ambient: bool,
 }
 
 impl ImageArgs {
-    /// The renderer's settings (no ambient term: `--ambient` is applied per image).
+    /// The renderer's settings (no ambient term: it is applied per image, see `ambient`).
     pub(crate) fn render_settings(&self) -> RenderSettings {
         RenderSettings {
             width: self.width,
@@ -218,6 +256,14 @@ impl ImageArgs {
             show_patches: self.show_patches,
             ambient: None,
         }
+    }
+}
+
+impl ImageArgs {
+    /// The ambient term for an image of `hierarchy` now: the unshot power's, unless
+    /// `--no-ambient` (zero once nothing is unshot).
+    pub(crate) fn ambient(&self, scene: &Scene, hierarchy: &miprad::radiosity::hierarchy::Hierarchy) -> Option<miprad::scene::Rgb> {
+        (!self.no_ambient).then(|| miprad::render::ambient_term(scene, hierarchy))
     }
 }
 
@@ -273,6 +319,16 @@ pub(crate) fn print_summary(report: &Report) {
         eprintln!("warning: {}", w.message);
     }
     print!("{}", report.timing_table());
+    let stop = &report.stop;
+    println!(
+        "stopped: {}; estimated error {:.3} % (largest channel), return fraction {:.3}, closure error {:.1e}",
+        stop.reason
+            .map(|r| serde_json::to_value(r).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default())
+            .unwrap_or_else(|| "not yet".into()),
+        100.0 * stop.error_estimate.iter().copied().fold(0.0, f64::max),
+        stop.return_fraction.iter().copied().fold(0.0, f64::max),
+        stop.max_closure_error
+    );
     println!(
         "unshot fraction {:.5}; power emitted {:.4e}, total {:.4e} (per channel summed)",
         report.unshot_fraction,
@@ -303,7 +359,10 @@ mod tests {
         let parsed = Solve::try_parse_from(std::iter::once("solve").chain(args.iter().copied()))
             .expect("parses");
         let scene = Scene::from_polygons("empty", Vec::new(), Vec::new());
-        let s = parsed.solve.settings(&scene);
+        let s = match parsed.solve.settings(&scene) {
+            Ok(s) => s,
+            Err(e) => return Err(e.downcast::<Error>().expect("a library error")),
+        };
         s.validate().map(|()| s)
     }
 
@@ -319,6 +378,7 @@ mod tests {
         let scene = Scene::from_polygons("empty", Vec::new(), Vec::new());
         let library = SolveSettings::for_scene(&scene);
         let cli = settings(&[]).unwrap();
+        assert_eq!(cli.accel, Acceleration::Auto);
         assert_eq!(
             serde_json::to_value(&cli).unwrap(),
             serde_json::to_value(&library).unwrap()
@@ -332,6 +392,10 @@ mod tests {
         let s = settings(&["--hemicube", "32"]).unwrap();
         assert_eq!((s.max_res, s.min_res), (32, 32));
         assert_eq!(refused(&["--overshoot", "--relax"]), Setting::Acceleration);
+        assert_eq!(refused(&["--accel", "plain", "--relax"]), Setting::Acceleration);
+        assert_eq!(settings(&["--accel", "relax", "--relax"]).unwrap().accel, Acceleration::Relax);
+        assert_eq!(settings(&["--overshoot"]).unwrap().accel, Acceleration::Overshoot);
+        assert_eq!(refused(&["--tolerance", "0"]), Setting::Tolerance);
         assert_eq!(refused(&["--shots", "0"]), Setting::Shots);
         assert_eq!(refused(&["--until", "1.5"]), Setting::Until);
         assert_eq!(refused(&["--max-aspect", "0.5"]), Setting::MaxAspect);

@@ -59,8 +59,9 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::MinRes => "--hemicube-min",
         Setting::LodBias => "--lod-bias",
         Setting::Until => "--until",
+        Setting::Tolerance => "--tolerance",
         Setting::Shots => "--shots",
-        Setting::Acceleration => "--relax",
+        Setting::Acceleration => "--accel",
         Setting::PatchSize => "--patch-size",
         Setting::MaxLevel => "--max-level",
         Setting::MaxAspect => "--max-aspect",
@@ -163,7 +164,7 @@ mod tests {
             .flat_map(|s| s.get_arguments().filter_map(|a| a.get_long()).map(|l| format!("--{l}")).collect::<Vec<_>>())
             .collect();
         for s in [
-            Setting::MaxRes, Setting::MinRes, Setting::LodBias, Setting::Until, Setting::Shots,
+            Setting::MaxRes, Setting::MinRes, Setting::LodBias, Setting::Until, Setting::Tolerance, Setting::Shots,
             Setting::Acceleration, Setting::PatchSize, Setting::MaxLevel, Setting::MaxAspect,
             Setting::ShooterSize, Setting::Camera, Setting::Exposure, Setting::ReferenceLevel,
             Setting::ReferenceRays, Setting::BenchMaxShots,

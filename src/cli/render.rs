@@ -5,7 +5,7 @@ use super::args::{print_summary, progress_bar, shot_progress, ImageArgs, SolveAr
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use miprad::output::{check_writable, write_atomic};
-use miprad::render::{ambient_term, check_output_path, write_image, Renderer};
+use miprad::render::{check_output_path, write_image, Renderer};
 use miprad::session::Session;
 use std::path::{Path, PathBuf};
 
@@ -70,9 +70,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             // Pushing early changes no result: the shooter choice counts pending dI.
             let h = &mut session.solver.hierarchy;
             h.push_pull_all();
-            if args.image.ambient {
-                renderer.set_ambient(Some(ambient_term(&scene, h)));
-            }
+            renderer.set_ambient(args.image.ambient(&scene, h));
             let img = renderer.render(&scene, h)?;
             let path = numbered(&args.output, shots / k);
             write_image(&path, &img, args.image.exposure)?;
@@ -86,7 +84,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     let solved = session.finish()?;
     let (report, hierarchy) = (solved.report, solved.hierarchy);
     print_summary(&report);
-    let ambient = args.image.ambient.then(|| ambient_term(&scene, &hierarchy));
+    let ambient = args.image.ambient(&scene, &hierarchy);
     renderer.set_ambient(ambient);
     let img = renderer.render(&scene, &hierarchy)?;
     let t = renderer.timing();

@@ -5,7 +5,7 @@ use anyhow::{anyhow, bail, Result};
 use clap::Args;
 use glam::{DQuat, DVec3};
 use miprad::output::check_writable;
-use miprad::render::{ambient_term, check_output_path, tone_map, write_image, RenderSettings, Renderer};
+use miprad::render::{check_output_path, tone_map, write_image, RenderSettings, Renderer};
 use miprad::scene::{Camera, Scene};
 use miprad::session::Session;
 use miprad::vk::context::GpuShared;
@@ -287,8 +287,7 @@ impl ViewApp<'_> {
         let ambient = self
             .args
             .image
-            .ambient
-            .then(|| ambient_term(self.scene, &self.session.solver.hierarchy));
+            .ambient(self.scene, &self.session.solver.hierarchy);
         renderer.set_ambient(ambient);
         let img = renderer.render(self.scene, &self.session.solver.hierarchy)?;
         let ev = self.args.image.exposure;

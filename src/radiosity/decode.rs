@@ -91,6 +91,9 @@ pub struct DecodeStats {
     pub fill_ins: usize,
     /// Links estimated partially occluded.
     pub partial: usize,
+    /// The part of the hemisphere the linked pixels cover: their delta form factors over the
+    /// whole hemicube's (1 when every pixel names a node, as inside a closed box).
+    pub covered: f64,
     /// Pixels whose IDs do not name a node: out of range, or not whole numbers (a fraction,
     /// a negative, NaN or infinite). Either would be a backend bug.
     pub invalid: usize,
@@ -193,7 +196,10 @@ impl Decoder {
         // Pass over the pixels; runs of one node along a row reuse the last lookup.
         let mut last_key = [0.0f32; 3];
         let mut last_index = usize::MAX;
+        let mut covered = 0.0f64;
+        let mut total = 0.0f64;
         for (px, &delta) in readback.pixels.iter().zip(deltas.iter()) {
+            total += f64::from(delta);
             if px[0] == 0.0 {
                 continue;
             }
@@ -227,8 +233,10 @@ impl Decoder {
                 last_index = g;
             }
             self.pixel_sum[last_index] += f64::from(delta);
+            covered += f64::from(delta);
         }
         stats.nodes_seen = self.seen.len();
+        stats.covered = if total > 0.0 { covered / total } else { 0.0 };
 
         // Cover every ancestor of a seen node: a seen node with a seen descendant is split.
         for &(poly, node, _) in &self.seen {
@@ -243,8 +251,15 @@ impl Decoder {
             }
         }
 
+        // A split node may be covered wholly by seen descendants, leaving it no fill-in: its
+        // pixels then go to those descendants (by area), which must come after it.
+        if self.seen.iter().any(|&(_, _, g)| self.cover_stamp[g] == epoch) {
+            self.seen.sort_by_key(|&(_, node, _)| node.level);
+        }
         let mut fill = Vec::new();
-        for &(poly, node, g) in &self.seen {
+        let mut seen_below = Vec::new();
+        for i in 0..self.seen.len() {
+            let (poly, node, g) = self.seen[i];
             let partial = occlusion
                 && variant.needs_occlusion()
                 && self.partially_occluded(poly, node, shot, hierarchy, scene);
@@ -281,10 +296,12 @@ impl Decoder {
             // longer stands for the near floor under a light.
             stats.merged += 1;
             fill.clear();
+            seen_below.clear();
             let mut stack: Vec<NodeId> = node.children().to_vec();
             while let Some(c) = stack.pop() {
                 let gc = hierarchy.global_index(poly, c);
                 if self.seen_stamp[gc] == epoch {
+                    seen_below.push(gc);
                     continue; // its own link (and its own split, if any)
                 }
                 if self.cover_stamp[gc] == epoch {
@@ -295,6 +312,15 @@ impl Decoder {
             }
             let polygon = &scene.polygons[poly];
             let fill_area: f64 = fill.iter().map(|&c| hierarchy.area(poly, c)).sum();
+            if fill_area <= 0.0 {
+                let below: f64 = seen_below.iter().map(|&gc| hierarchy.area_at(gc)).sum();
+                if below > 0.0 {
+                    for &gc in &seen_below {
+                        self.pixel_sum[gc] += self.pixel_sum[g] * hierarchy.area_at(gc) / below;
+                    }
+                }
+                continue;
+            }
             for &c in &fill {
                 stats.fill_ins += 1;
                 let pixel_ff = if fill_area > 0.0 {

@@ -408,6 +408,11 @@ impl Hierarchy {
         self.area[self.global_index(p, node)]
     }
 
+    /// Area of the node at global index `g` ([`Hierarchy::global_index`]).
+    pub fn area_at(&self, g: usize) -> f64 {
+        self.area[g]
+    }
+
     /// `B` of a node; includes pending `dI` only after `push_pull(p)`.
     pub fn radiosity(&self, p: usize, node: NodeId) -> Rgb {
         self.b[self.global_index(p, node)]
@@ -552,6 +557,17 @@ impl Hierarchy {
     /// residual measure when overshooting makes some of it negative.
     pub fn unshot_power_abs(&self) -> f64 {
         self.unshot_power.iter().map(|&u| sum3(u).abs()).sum()
+    }
+
+    /// Per channel, the sum over polygons of the magnitude of their unshot power.
+    pub fn unshot_power_abs_rgb(&self) -> Rgb {
+        let mut s = [0.0; 3];
+        for u in &self.unshot_power {
+            for k in 0..3 {
+                s[k] += u[k].abs();
+            }
+        }
+        s
     }
 
     pub fn unshot_power(&self) -> Rgb {

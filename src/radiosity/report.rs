@@ -3,7 +3,9 @@
 
 use crate::error::{Error, Result};
 use crate::radiosity::hemicube::Hemicube;
-use crate::radiosity::solver::{ShotRecord, SolveSettings, Solver, StageTimes};
+use crate::radiosity::solver::{
+    Acceleration, ShotRecord, SolveSettings, Solver, StageTimes, StopReason,
+};
 use crate::scene::{Rgb, Warning, WarningKind};
 use serde::Serialize;
 use std::path::Path;
@@ -23,6 +25,33 @@ fn no_light_reached<H: Hemicube>(solver: &Solver<'_, H>) -> Option<Warning> {
             ),
         )
     })
+}
+
+/// A warning when the safety cap on shots ended the solve before the error tolerance.
+fn unconverged<H: Hemicube>(solver: &Solver<'_, H>) -> Option<Warning> {
+    (solver.stop_reason() == Some(StopReason::ShotCap)).then(|| {
+        let e = solver.error_estimate().into_iter().fold(0.0, f64::max);
+        Warning::new(
+            WarningKind::Unconverged,
+            format!(
+                "stopped at the {}-shot cap with an estimated error of {:.2} %: not converged; ask for more with --shots N",
+                solver.history.len(),
+                100.0 * e
+            ),
+        )
+    })
+}
+
+/// `|sent - received - escaped| / |sent|`, channels summed, of one shot.
+pub fn closure_error(r: &ShotRecord) -> f64 {
+    let sent: f64 = r.sent.iter().map(|v| v.abs()).sum();
+    if sent == 0.0 {
+        return 0.0;
+    }
+    let off: f64 = (0..3)
+        .map(|k| (r.sent[k] - r.received[k] - r.escaped[k]).abs())
+        .sum();
+    off / sent
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -84,6 +113,19 @@ pub struct LeftOut {
     pub unit: Option<String>,
 }
 
+/// How a solve ended.
+#[derive(Clone, Debug, Serialize)]
+pub struct StopInfo {
+    /// `None` while the solve could still go on (a report of a solve in progress).
+    pub reason: Option<StopReason>,
+    /// [`Solver::error_estimate`] per channel at the end.
+    pub error_estimate: Rgb,
+    /// The measured return fraction per channel ([`Solver::return_fraction`]).
+    pub return_fraction: Rgb,
+    /// Largest `|sent - received - escaped| / |sent|` over the shots (round-off with closure).
+    pub max_closure_error: f64,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
     pub device: String,
@@ -91,7 +133,10 @@ pub struct Report {
     pub settings: SolveSettings,
     pub shots: usize,
     pub unshot_fraction: f64,
-    /// With `--relax`: the over-relaxation factor the next shot would use, per channel.
+    /// Why the solve stopped and how far from converged it is.
+    pub stop: StopInfo,
+    /// With relaxation possible (auto or relax): the over-relaxation factor the next shot
+    /// would use, per channel (1 where the scene is not stiff).
     pub relax_omega: Option<Rgb>,
     pub power: Power,
     pub timing_s: StageTimes,
@@ -137,7 +182,21 @@ impl Report {
             settings: solver.settings.clone(),
             shots,
             unshot_fraction: solver.unshot_fraction(),
-            relax_omega: solver.settings.relax.then(|| solver.relaxation()),
+            stop: StopInfo {
+                reason: solver.stop_reason(),
+                error_estimate: solver.error_estimate(),
+                return_fraction: solver.return_fraction(),
+                max_closure_error: solver
+                    .history
+                    .iter()
+                    .map(closure_error)
+                    .fold(0.0, f64::max),
+            },
+            relax_omega: matches!(
+                solver.settings.accel,
+                Acceleration::Auto | Acceleration::Relax
+            )
+            .then(|| solver.relaxation()),
             power: Power {
                 emitted: h.emitted_power(),
                 total: h.total_power_exact(),
@@ -163,6 +222,7 @@ impl Report {
                 .iter()
                 .cloned()
                 .chain(no_light_reached(solver))
+                .chain(unconverged(solver))
                 .collect(),
             history: solver.history.clone(),
         }
@@ -172,7 +232,7 @@ impl Report {
     pub fn solve_warnings(&self) -> impl Iterator<Item = &Warning> {
         self.warnings
             .iter()
-            .filter(|w| w.kind == WarningKind::NoLightReached)
+            .filter(|w| matches!(w.kind, WarningKind::NoLightReached | WarningKind::Unconverged))
     }
 
     /// The left-out entry of `kind`, if leave-out was on.

@@ -26,16 +26,66 @@ pub struct SolveSettings {
     pub shots: Option<usize>,
     /// Stop when unshot power falls to this fraction of the emitted power.
     pub until: Option<f64>,
+    /// Stop when the estimated error of the answer ([`Solver::error_estimate`]) falls to this
+    /// fraction of the total power in every channel. With no stop given at all:
+    /// [`SolveSettings::DEFAULT_TOLERANCE`].
+    pub tolerance: Option<f64>,
     /// Timing floor: render with a trivial ID-only fragment shader (results meaningless).
     pub floor_shader: bool,
+    /// How shots are accelerated ([`Acceleration`]).
+    pub accel: Acceleration,
+    /// Energy closure: scale each shot's form factors so that the power its receivers get is
+    /// the part of the hemisphere the hemicube saw covered (the rest leaves the scene). Off
+    /// reproduces the paper's method exactly, losing what no pixel centre links.
+    pub closure: bool,
+}
+
+/// How a shot's power is accelerated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Acceleration {
+    /// Per channel: the first shot plain (it measures the return fraction), then
+    /// over-relaxation where the measured return fraction says the scene is stiff (at least
+    /// [`Solver::STIFF`]) and overshooting elsewhere.
+    Auto,
+    /// Each shooter sends exactly its unshot radiosity (the paper's method).
+    Plain,
     /// Overshooting (Feda and Purgathofer 1992): each shooter also shoots its share of the
     /// ambient unshot radiosity ahead of time, leaving itself a negative residual.
-    pub overshoot: bool,
+    Overshoot,
     /// Over-relaxation (Gortler, Cohen and Slusallek 1994: progressive refinement is Southwell
     /// iteration): a shooter with positive unshot radiosity sends `omega dB`, `omega` the SOR
     /// optimum `2 / (1 + sqrt(1 - mu^2))` for the spectral radius `mu` estimated as the mean
     /// fraction of a shot's power that comes back as unshot power, leaving `(1 - omega) dB`.
-    pub relax: bool,
+    Relax,
+}
+
+impl Acceleration {
+    pub fn name(self) -> &'static str {
+        match self {
+            Acceleration::Auto => "auto",
+            Acceleration::Plain => "plain",
+            Acceleration::Overshoot => "overshoot",
+            Acceleration::Relax => "relax",
+        }
+    }
+}
+
+/// Why a solve stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The estimated error reached the tolerance.
+    Converged,
+    /// Unshot power reached `until`.
+    Until,
+    /// The requested number of shots was taken.
+    Shots,
+    /// The safety cap on shots ([`SolveSettings::DEFAULT_SHOT_CAP`]) was reached first: the
+    /// answer is not converged.
+    ShotCap,
+    /// No unshot power was left.
+    NothingToShoot,
 }
 
 impl SolveSettings {
@@ -57,9 +107,10 @@ impl SolveSettings {
             acos: AcosMode::Exact,
             shots: None,
             until: None,
+            tolerance: None,
             floor_shader: false,
-            overshoot: false,
-            relax: false,
+            accel: Acceleration::Auto,
+            closure: true,
         }
     }
 
@@ -69,10 +120,10 @@ impl SolveSettings {
     pub const DEFAULT_MIN_RES: u32 = 64;
     /// Default mip LOD bias (see [`SolveSettings::for_scene`]).
     pub const DEFAULT_LOD_BIAS: f32 = 0.5;
-    /// With neither stop given: stop at this unshot fraction...
-    pub const DEFAULT_UNTIL: f64 = 0.01;
-    /// ...or after this many shots.
-    pub const DEFAULT_SHOT_CAP: usize = 2000;
+    /// With no stop given: stop when the estimated error is this fraction of the total power.
+    pub const DEFAULT_TOLERANCE: f64 = 0.01;
+    /// Without `shots`: stop after this many shots all the same, with a warning.
+    pub const DEFAULT_SHOT_CAP: usize = 100_000;
 
     /// Checks ranges and contradictions; errors name the setting ([`Setting`]).
     pub fn validate(&self) -> Result<()> {
@@ -104,11 +155,10 @@ impl SolveSettings {
                 return Err(Error::setting(Setting::Until, format!("{u} must be in [0, 1)")));
             }
         }
-        if self.overshoot && self.relax {
-            return Err(Error::setting(
-                Setting::Acceleration,
-                "over-relaxation cannot be combined with overshooting (both accelerate by shooting ahead)",
-            ));
+        if let Some(t) = self.tolerance {
+            if !(t.is_finite() && t > 0.0 && t < 1.0) {
+                return Err(Error::setting(Setting::Tolerance, format!("{t} must be in (0, 1)")));
+            }
         }
         if self.shots == Some(0) {
             return Err(Error::setting(Setting::Shots, "must be at least 1"));
@@ -117,18 +167,15 @@ impl SolveSettings {
     }
 
     fn shot_limit(&self) -> usize {
-        match (self.shots, self.until) {
-            (Some(n), _) => n,
-            (None, Some(_)) => 1_000_000,
-            (None, None) => Self::DEFAULT_SHOT_CAP,
-        }
+        self.shots.unwrap_or(Self::DEFAULT_SHOT_CAP)
     }
 
-    fn until(&self) -> f64 {
-        match (self.shots, self.until) {
-            (_, Some(u)) => u,
-            (Some(_), None) => 0.0,
-            (None, None) => Self::DEFAULT_UNTIL,
+    /// The error tolerance in force: the one given, else the default when no stop is given.
+    fn tolerance(&self) -> Option<f64> {
+        match (self.shots, self.until, self.tolerance) {
+            (_, _, Some(t)) => Some(t),
+            (None, None, None) => Some(Self::DEFAULT_TOLERANCE),
+            _ => None,
         }
     }
 }
@@ -182,6 +229,15 @@ pub struct ShotRecord {
     /// Cumulative solve time after the shot, seconds.
     pub time_s: f64,
     pub decode: DecodeStats,
+    /// The shot's energy balance per channel: power sent (`A_shooter` times what it shot),
+    /// power its receivers got (incident, before their reflectance), and power that left the
+    /// scene through hemicube pixels that saw nothing. With closure, `sent = received +
+    /// escaped` to round-off.
+    pub sent: Rgb,
+    pub received: Rgb,
+    pub escaped: Rgb,
+    /// The scale closure applied to the shot's form factors (1 without closure).
+    pub closure_scale: f64,
 }
 
 /// The progressive solver.
@@ -199,8 +255,10 @@ pub struct Solver<'s, H: Hemicube> {
     total_area: f64,
     /// Per channel, power sent and power returned (sum of `|power| * r` over shots, `r` the
     /// fraction of a shot that comes back as unshot power: `sum_links rho A_n F / A_shooter`),
-    /// for the relaxation's spectral-radius estimate.
+    /// for the relaxation's spectral-radius estimate and the error estimate.
     sent_returned: [Rgb; 2],
+    /// Why the solve stopped, once it has.
+    stopped: Option<StopReason>,
     pub times: StageTimes,
     pub history: Vec<ShotRecord>,
     pub left_out: LeftOutCounts,
@@ -242,6 +300,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             mean_reflectance,
             total_area,
             sent_returned: [[0.0; 3]; 2],
+            stopped: None,
             scene,
             decoder,
             hierarchy,
@@ -272,8 +331,67 @@ impl<'s, H: Hemicube> Solver<'s, H> {
 
     /// True when a stop condition holds.
     pub fn done(&self) -> bool {
-        self.history.len() >= self.settings.shot_limit()
-            || self.unshot_fraction() <= self.settings.until()
+        self.stop_reason().is_some()
+    }
+
+    /// The stop condition that holds, if any (the first of: nothing left to shoot, the error
+    /// tolerance, `until`, the requested shots, the safety cap).
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        if self.stopped.is_some() {
+            return self.stopped;
+        }
+        if let Some(t) = self.settings.tolerance() {
+            if self.error_estimate().iter().all(|&e| e <= t) {
+                return Some(StopReason::Converged);
+            }
+        }
+        if let Some(u) = self.settings.until {
+            if self.unshot_fraction() <= u {
+                return Some(StopReason::Until);
+            }
+        }
+        if self.history.len() >= self.settings.shot_limit() {
+            return Some(if self.settings.shots.is_some() {
+                StopReason::Shots
+            } else {
+                StopReason::ShotCap
+            });
+        }
+        None
+    }
+
+    /// The measured return fraction `mu` per channel: the power-weighted mean fraction of a
+    /// shot's power that came back as unshot power (`rho` in a closed box of uniform `rho`,
+    /// less in an open scene); 0 before the first shot.
+    pub fn return_fraction(&self) -> Rgb {
+        let [sent, returned] = self.sent_returned;
+        std::array::from_fn(|k| {
+            if sent[k] > 0.0 {
+                (returned[k] / sent[k]).clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// The estimated error of the answer per channel, relative to the total power: the unshot
+    /// power (magnitudes per polygon) amplified by what its interreflection will still add,
+    /// `|U| / (1 - mu)` with `mu` the measured return fraction (at most 0.9999), over the
+    /// power `sum A B` so far. It bounds what the solve still has to move, not the
+    /// discretisation's error. A channel with no power counts 0.
+    pub fn error_estimate(&self) -> Rgb {
+        let unshot = self.hierarchy.unshot_power_abs_rgb();
+        let total = self.hierarchy.total_power();
+        let mu = self.return_fraction();
+        std::array::from_fn(|k| {
+            if unshot[k] == 0.0 {
+                0.0
+            } else if total[k] > 0.0 {
+                unshot[k] / (1.0 - mu[k].min(0.9999)) / total[k]
+            } else {
+                f64::INFINITY
+            }
+        })
     }
 
     /// The over-relaxation factor per channel: `1 + SAFETY (omega_opt - 1)`, `omega_opt =
@@ -286,23 +404,21 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// 200,000+ at 1.02 times it), hence the margin; at most 1.95.
     pub fn relaxation(&self) -> Rgb {
         const SAFETY: f64 = 0.9;
-        // Below this return fraction the problem is not stiff: plain shooting converges in a
-        // few hundred shots, and greedy over-relaxation was measured to cost shots there (an
-        // open 20 m corridor lit by a strip: 672 against 458 at omega 1.11).
-        const STIFF: f64 = 0.85;
-        let [sent, returned] = self.sent_returned;
+        let mu = self.return_fraction();
         std::array::from_fn(|k| {
-            if sent[k] <= 0.0 {
-                return 1.0;
-            }
-            let mu = (returned[k] / sent[k]).clamp(0.0, 1.0);
-            if mu < STIFF {
+            let mu = mu[k];
+            if mu < Self::STIFF {
                 return 1.0;
             }
             let opt = 2.0 / (1.0 + (1.0 - mu * mu).sqrt());
             (1.0 + SAFETY * (opt - 1.0)).min(1.95)
         })
     }
+
+    /// Below this return fraction a scene is not stiff: plain shooting converges in a few
+    /// hundred shots, and greedy over-relaxation was measured to cost shots there (an open
+    /// 20 m corridor lit by a strip: 672 against 458 at omega 1.11).
+    pub const STIFF: f64 = 0.85;
 
     /// The hemicube resolution for a shooter of `power`: R^2 grows with power so that every
     /// link carries about the same energy; R = max_res for the strongest shooter seen so far.
@@ -321,6 +437,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
         let Some(shooter) = self.hierarchy.choose_shooter() else {
+            self.stopped = Some(StopReason::NothingToShoot);
             return Ok(None);
         };
         let select_s = start.elapsed().as_secs_f64();
@@ -375,67 +492,90 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.times.decode += t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        // What the shooter sends: its unshot radiosity, plus with overshooting its share
-        // rho_i * U of the ambient unshot radiosity U = sum(A dB) / sum(A) / (1 - mean rho)
-        // (Cohen et al. 1988), so the interreflection that would come back is sent at once.
+        // What the shooter sends: its unshot radiosity, plus, per channel, what the
+        // acceleration shoots ahead ([`Acceleration`]); the shooter keeps minus that.
         let mut db = shooter.unshot;
         let mut residual = [0.0; 3];
-        if self.settings.overshoot {
-            let unshot = self.hierarchy.unshot_power();
-            let rho_i = self.scene.polygons[shooter.polygon].reflectance;
-            for k in 0..3 {
+        let omega = self.relaxation();
+        let unshot = self.hierarchy.unshot_power();
+        let rho_i = self.scene.polygons[shooter.polygon].reflectance;
+        for k in 0..3 {
+            // Only a shooter with positive unshot radiosity shoots ahead: a negative one is
+            // paying back an earlier overshoot and shoots exactly what it holds, so its debt
+            // clears instead of being renewed every time it is chosen.
+            if shooter.unshot[k] <= 0.0 {
+                continue;
+            }
+            let relax = match self.settings.accel {
+                Acceleration::Plain => continue,
+                Acceleration::Relax => true,
+                Acceleration::Overshoot => false,
+                // The first shot measures the return fraction; it decides from the second.
+                Acceleration::Auto if self.history.is_empty() => continue,
+                Acceleration::Auto => omega[k] > 1.0,
+            };
+            let extra = if relax {
+                (omega[k] - 1.0) * shooter.unshot[k]
+            } else {
+                // Overshooting: the shooter's share rho_i * U of the ambient unshot radiosity
+                // U = sum(A dB) / sum(A) / (1 - mean rho) (Cohen et al. 1988), so the
+                // interreflection that would come back is sent at once.
                 let ambient =
                     unshot[k] / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
-                // Only a shooter with positive unshot radiosity overshoots: a negative one is
-                // paying back an earlier overshoot and shoots exactly what it holds, so its
-                // debt clears instead of being renewed every time it is chosen.
-                let extra = if shooter.unshot[k] > 0.0 {
-                    rho_i[k] * ambient.max(0.0)
-                } else {
-                    0.0
-                };
-                db[k] += extra;
-                residual[k] = -extra;
-            }
+                rho_i[k] * ambient.max(0.0)
+            };
+            db[k] += extra;
+            residual[k] = -extra;
         }
-        if self.settings.relax {
-            let omega = self.relaxation();
-            for k in 0..3 {
-                if shooter.unshot[k] > 0.0 {
-                    let extra = (omega[k] - 1.0) * shooter.unshot[k];
-                    db[k] += extra;
-                    residual[k] = -extra;
-                }
-            }
-        }
-        // Only relaxation needs the fraction of the shot that returns as unshot power.
-        let track_return = self.settings.relax;
-        let mut returned = [0.0; 3];
+        // Energy closure: the covered part of the hemisphere, measured by the pixels (each
+        // link's pixel-counted form factor is its pixels' delta form factors times
+        // A_shooter / A_node), against what the links' form factors would deliver.
+        let a_s = shooter.area;
+        let mut pixel_sum = 0.0;
+        let mut link_sum = 0.0;
         for link in &self.links {
-            let rho = self.scene.polygons[link.polygon].reflectance;
+            let a = self.hierarchy.area(link.polygon, link.node);
+            pixel_sum += a * link.pixel_ff;
+            if link.form_factor > 0.0 {
+                link_sum += a * link.form_factor;
+            }
+        }
+        let covered = decode.covered.min(1.0);
+        if std::env::var_os("MIPRAD_DEBUG_CLOSURE").is_some() {
+            eprintln!("debug closure: pixel_sum/a_s {} link_sum/a_s {} decode {:?}", pixel_sum / a_s, link_sum / a_s, decode);
+        }
+        let scale = if self.settings.closure && link_sum > 0.0 {
+            covered * a_s / link_sum
+        } else {
+            1.0
+        };
+        let mut returned = [0.0; 3];
+        let mut received_ff = 0.0;
+        for link in &self.links {
             if link.form_factor <= 0.0 {
                 continue;
+            }
+            let rho = self.scene.polygons[link.polygon].reflectance;
+            let f = link.form_factor * scale;
+            let a = self.hierarchy.area(link.polygon, link.node);
+            received_ff += a * f;
+            for k in 0..3 {
+                returned[k] += rho[k] * a * f;
             }
             if leave_out && rho == [0.0; 3] {
                 self.left_out.updates_skipped += 1;
                 continue;
             }
-            let f = link.form_factor;
-            if track_return {
-                let a = self.hierarchy.area(link.polygon, link.node);
-                for k in 0..3 {
-                    returned[k] += rho[k] * a * f;
-                }
-            }
             let d = [rho[0] * db[0] * f, rho[1] * db[1] * f, rho[2] * db[2] * f];
             self.hierarchy.add_unpushed(link.polygon, link.node, d);
         }
-        if track_return {
-            for k in 0..3 {
-                self.sent_returned[0][k] += shooter.area * db[k].abs();
-                self.sent_returned[1][k] += db[k].abs() * returned[k];
-            }
+        for k in 0..3 {
+            self.sent_returned[0][k] += a_s * db[k].abs();
+            self.sent_returned[1][k] += db[k].abs() * returned[k];
         }
+        let sent: Rgb = std::array::from_fn(|k| a_s * db[k]);
+        let received: Rgb = std::array::from_fn(|k| received_ff * db[k]);
+        let escaped: Rgb = std::array::from_fn(|k| (1.0 - covered) * a_s * db[k]);
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
         self.times.update += t.elapsed().as_secs_f64();
@@ -451,6 +591,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             unshot_fraction: self.unshot_fraction(),
             time_s: self.times.total,
             decode,
+            sent,
+            received,
+            escaped,
+            closure_scale: scale,
         };
         self.history.push(record);
         Ok(self.history.last())

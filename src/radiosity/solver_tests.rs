@@ -46,6 +46,9 @@ fn settings(scene: &Scene, patch_size: f64) -> SolveSettings {
     s.variant = Variant::Analytic;
     s.max_res = R;
     s.min_res = R;
+    // The paper's method: plain shooting, form factors as painted (closure has its own tests).
+    s.accel = Acceleration::Plain;
+    s.closure = false;
     s
 }
 
@@ -186,7 +189,7 @@ fn overshooting_sends_the_ambient_share_ahead_and_leaves_it_as_debt() {
     // Emitter rho 1/2 (it must reflect to overshoot), receiver rho 1/4, unit areas, depth 0.
     let scene = facing_squares([0.5; 3], [1.0; 3], [0.25; 3]);
     let mut s = settings(&scene, 2.0);
-    s.overshoot = true;
+    s.accel = Acceleration::Overshoot;
     let (mut solver, _) = make_solver(&scene, s, ping_pong(0.5));
 
     // Shot 1, the emitter: unshot 1 over total area 2, mean rho (1/2 + 1/4) / 2 = 3/8, so the
@@ -238,7 +241,7 @@ fn relaxation_sends_omega_db_and_leaves_one_minus_omega_db() {
     let rho = [0.9, 0.5, 0.9];
     let scene = facing_squares(rho, [1.0; 3], rho);
     let mut s = settings(&scene, 2.0);
-    s.relax = true;
+    s.accel = Acceleration::Relax;
     let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
     // Before the first shot there is no estimate: omega = 1, nothing left behind.
     assert_eq!(solver.relaxation(), [1.0; 3]);
@@ -307,10 +310,12 @@ fn the_stop_rules_stop_when_they_say() {
     // Both: whichever comes first.
     assert_eq!(shots_run(0.5, Some(10), Some(0.1)), 4);
     assert_eq!(shots_run(0.5, Some(2), Some(0.1)), 2);
-    // Neither: 1 % of the emitted power, 2^-7 <= 0.01 < 2^-6.
+    // Neither: the estimated error |U| / (1 - mu) / T at most 1 %, with mu = rho and, after n
+    // shots, U = rho^n and T = (1 - rho^(n+1)) / (1 - rho): rho^n / (1 - rho^(n+1)) <= 0.01,
+    // i.e. rho^n <= 0.01 / (1 + 0.01 rho). rho = 1/2: 2^-n <= 0.00995, n = 7.
     assert_eq!(shots_run(0.5, None, None), 7);
-    // ... or 2,000 shots: at rho = 0.998 the fraction after 2,000 shots is 0.998^2000 = 0.018.
-    assert_eq!(shots_run(0.998, None, None), 2000);
+    // rho = 0.998: n >= ln(0.01 / 1.00998) / ln(0.998) = 2305.3, so 2,306 shots.
+    assert_eq!(shots_run(0.998, None, None), 2306);
     // `until` alone has no 2,000-shot limit: 0.998^n <= 0.01 first at
     // n = ceil(ln 0.01 / ln 0.998) = ceil(2300.3) = 2301.
     assert_eq!(shots_run(0.998, None, Some(0.01)), 2301);
@@ -370,4 +375,119 @@ fn greedy_choice_shoots_the_highest_unshot_power_first() {
     let small = FakeHemicube::from_fn(32, |shot: &Shot| Grid::new(shot.res));
     let hierarchy = Hierarchy::new(&scene, &s.hierarchy).unwrap();
     assert!(Solver::new(&scene, hierarchy, small, s).is_err());
+}
+
+/// A fake that shows, for a shot of polygon `p`, the root of polygon `1 - p` on the top face's
+/// rows `0..rows` only (the rest sees nothing), with analytic form factor `ff`.
+fn partial_view(rows: u32, ff: f32) -> FakeHemicube<'static> {
+    FakeHemicube::from_fn(R, move |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        g.fill(0..shot.res, 0..rows, pixel(1 - shot.polygon, NodeId::ROOT, ff));
+        g
+    })
+}
+
+#[test]
+fn closure_delivers_exactly_the_covered_part_of_the_hemisphere() {
+    // Half the top face painted (rows 0..R/2): the covered fraction is those pixels' delta form
+    // factors over the whole hemicube's, computed here from the delta table itself; the
+    // painted analytic value 0.3 is deliberately not what the pixels say.
+    let deltas = crate::radiosity::hemicube::delta_form_factors(R);
+    let total: f64 = deltas.iter().map(|&d| f64::from(d)).sum();
+    let r = R as usize;
+    let painted: f64 = (0..r / 2)
+        .flat_map(|y| (0..r).map(move |x| y * 3 * r + x))
+        .map(|i| f64::from(deltas[i]))
+        .sum();
+    let covered = painted / total;
+    let rho = [0.5, 0.25, 0.75];
+    let scene = facing_squares(rho, [1.0, 2.0, 4.0], rho);
+    for closure in [true, false] {
+        let mut s = settings(&scene, 2.0);
+        s.closure = closure;
+        s.shots = Some(6);
+        let (mut solver, _) = make_solver(&scene, s, partial_view(R / 2, 0.3));
+        for _ in 0..6 {
+            let before: Vec<Rgb> = (0..2).map(|p| solver.hierarchy.unpushed(p, NodeId::ROOT)).collect();
+            let r = solver.step().unwrap().unwrap().clone();
+            let receiver = 1 - r.polygon;
+            let got = solver.hierarchy.unpushed(receiver, NodeId::ROOT);
+            let rho_r = scene.polygons[receiver].reflectance;
+            for k in 0..3 {
+                // What the receiver's pending radiosity rose by, as incident power (unit area).
+                let incident = (got[k] - before[receiver][k]) / rho_r[k];
+                assert!(close(incident, r.received[k], 1e-12), "{k}: {incident} vs {}", r.received[k]);
+                // Escaped: the uncovered part, independently of the links.
+                assert!(close(r.escaped[k], (1.0 - covered) * r.sent[k], 1e-12));
+                if closure {
+                    assert!(close(r.received[k], covered * r.sent[k], 1e-12));
+                    assert!((r.sent[k] - r.received[k] - r.escaped[k]).abs() <= 1e-9 * r.sent[k].abs());
+                } else {
+                    // The paper's method delivers the painted analytic value, 0.3 of the shot.
+                    assert!(close(r.received[k], 0.3 * r.sent[k], 1e-6));
+                }
+            }
+            let expected_scale = if closure { covered / 0.3 } else { 1.0 };
+            assert!(close(r.closure_scale, expected_scale, 1e-6), "{}", r.closure_scale);
+        }
+    }
+}
+
+#[test]
+fn the_default_stop_estimates_the_error_and_the_cap_says_so() {
+    // No stop given: the estimate decides (see the_stop_rules_stop_when_they_say), and
+    // stop_reason says why; with rho so close to 1 that the estimate needs ~460,000 shots, the
+    // 100,000-shot cap ends it, as ShotCap, with an Unconverged warning in the report.
+    let scene = facing_squares([0.5; 3], [1.0; 3], [0.5; 3]);
+    let (mut solver, _) = make_solver(&scene, settings(&scene, 2.0), ping_pong(1.0));
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.stop_reason(), Some(StopReason::Converged));
+    let e = solver.error_estimate();
+    assert!(e.iter().all(|&v| v <= 0.01), "{e:?}");
+    assert!(close(solver.return_fraction()[0], 0.5, 1e-12));
+
+    let scene = facing_squares([0.99999; 3], [1.0; 3], [0.99999; 3]);
+    let (mut solver, _) = make_solver(&scene, settings(&scene, 2.0), ping_pong(1.0));
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.history.len(), SolveSettings::DEFAULT_SHOT_CAP);
+    assert_eq!(solver.stop_reason(), Some(StopReason::ShotCap));
+    let report = crate::radiosity::report::Report::new("fake", 0, &solver);
+    let w: Vec<_> = report.solve_warnings().collect();
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert_eq!(w[0].kind, crate::scene::WarningKind::Unconverged);
+    assert!(w[0].message.contains("--shots"), "{}", w[0].message);
+    assert_eq!(report.stop.reason, Some(StopReason::ShotCap));
+    // Asked-for shots are not a cap: no warning.
+    let mut s = settings(&scene, 2.0);
+    s.shots = Some(10);
+    let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.stop_reason(), Some(StopReason::Shots));
+    let report = crate::radiosity::report::Report::new("fake", 0, &solver);
+    assert_eq!(report.solve_warnings().count(), 0);
+}
+
+#[test]
+fn auto_relaxes_stiff_scenes_and_overshoots_the_others() {
+    // After the first shot the return fraction is rho (F = 1): at 0.99 (stiff, >= 0.85) auto
+    // sends omega dB with the relaxation's omega; at 0.5 it overshoots instead, sending the
+    // ambient share rho_i U / A / (1 - mean rho) on top (U the unshot power before the shot).
+    for (rho, stiff) in [(0.99, true), (0.5, false)] {
+        let scene = facing_squares([rho; 3], [1.0; 3], [rho; 3]);
+        let mut s = settings(&scene, 2.0);
+        s.accel = Acceleration::Auto;
+        let (mut solver, _) = make_solver(&scene, s, ping_pong(1.0));
+        solver.step().unwrap();
+        let omega = solver.relaxation()[0];
+        assert_eq!(omega > 1.0, stiff, "rho {rho}: omega {omega}");
+        let db = solver.hierarchy.polygon_unshot_power(1)[0]; // unit area, pending included
+        let unshot: f64 = solver.hierarchy.unshot_power()[0];
+        let r = solver.step().unwrap().unwrap().clone();
+        let expected = if stiff {
+            omega * db
+        } else {
+            db + rho * unshot / 2.0 / (1.0 - rho)
+        };
+        assert!(close(r.sent[0], expected, 1e-12), "rho {rho}: sent {} vs {expected}", r.sent[0]);
+    }
 }

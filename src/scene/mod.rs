@@ -189,6 +189,8 @@ pub enum WarningKind {
     CoplanarOverlap,
     /// Shots were taken but no light reached any reflecting surface (faces wound the wrong way).
     NoLightReached,
+    /// The safety cap on shots stopped the solve before its error tolerance.
+    Unconverged,
 }
 
 /// A non-fatal finding: its kind and one line of text (with `file:line` where there is one).
