@@ -34,9 +34,10 @@ pub struct SolveSettings {
     pub floor_shader: bool,
     /// How shots are accelerated ([`Acceleration`]).
     pub accel: Acceleration,
-    /// Energy closure: scale each shot's form factors so that the power its receivers get is
-    /// the part of the hemisphere the hemicube saw covered (the rest leaves the scene). Off
-    /// reproduces the paper's method exactly, losing what no pixel centre links.
+    /// Energy closure: scale each shot's form factors so that its receivers get the larger of
+    /// what the links deliver and what the pixels saw covered, at most all it sent; the rest
+    /// leaves the scene (see [`Solver::step`]). Off reproduces the paper's method exactly,
+    /// losing what no pixel centre links.
     pub closure: bool,
 }
 
@@ -231,8 +232,8 @@ pub struct ShotRecord {
     pub decode: DecodeStats,
     /// The shot's energy balance per channel: power sent (`A_shooter` times what it shot),
     /// power its receivers got (incident, before their reflectance), and power that left the
-    /// scene through hemicube pixels that saw nothing. With closure, `sent = received +
-    /// escaped` to round-off.
+    /// scene (with closure `sent - received`, at most the share of the pixels that saw
+    /// nothing; without, that share). With closure `sent = received + escaped` to round-off.
     pub sent: Rgb,
     pub received: Rgb,
     pub escaped: Rgb,
@@ -527,27 +528,35 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             db[k] += extra;
             residual[k] = -extra;
         }
-        // Energy closure: the covered part of the hemisphere, measured by the pixels (each
-        // link's pixel-counted form factor is its pixels' delta form factors times
-        // A_shooter / A_node), against what the links' form factors would deliver.
+        // Energy closure. The links' form factors deliver `link_sum / A_shooter` of the shot;
+        // the pixels say `covered` of the hemisphere saw a receiver (their delta form factors).
+        // Both are estimates: the links miss nodes no pixel centre hit and carry the midpoint
+        // rule's error along contact edges; the pixels miss sub-pixel receivers (a thin strip
+        // in the horizon rows). The shot delivers the larger, never more than all it sent:
+        // `delivered = min(1, max(covered, link_sum / A_shooter))`, the links scaled to it;
+        // what is left leaves the scene. Inside a closed box `covered` is 1, so each shot
+        // delivers exactly what it sends.
         let a_s = shooter.area;
-        let mut pixel_sum = 0.0;
-        let mut link_sum = 0.0;
-        for link in &self.links {
-            let a = self.hierarchy.area(link.polygon, link.node);
-            pixel_sum += a * link.pixel_ff;
-            if link.form_factor > 0.0 {
-                link_sum += a * link.form_factor;
-            }
-        }
-        let covered = decode.covered.min(1.0);
-        if std::env::var_os("MIPRAD_DEBUG_CLOSURE").is_some() {
-            eprintln!("debug closure: pixel_sum/a_s {} link_sum/a_s {} decode {:?}", pixel_sum / a_s, link_sum / a_s, decode);
-        }
-        let scale = if self.settings.closure && link_sum > 0.0 {
-            covered * a_s / link_sum
+        let link_sum: f64 = self
+            .links
+            .iter()
+            .filter(|l| l.form_factor > 0.0)
+            .map(|l| self.hierarchy.area(l.polygon, l.node) * l.form_factor)
+            .sum();
+        let covered = decode.covered.clamp(0.0, 1.0);
+        let linked = link_sum / a_s;
+        let (scale, delivered) = if !self.settings.closure {
+            (1.0, linked)
+        } else if link_sum > 0.0 {
+            let delivered = covered.max(linked).min(1.0);
+            (delivered / linked, delivered)
         } else {
-            1.0
+            (1.0, 0.0)
+        };
+        let escaped_fraction = if self.settings.closure {
+            1.0 - delivered
+        } else {
+            1.0 - covered
         };
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
@@ -575,7 +584,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         }
         let sent: Rgb = std::array::from_fn(|k| a_s * db[k]);
         let received: Rgb = std::array::from_fn(|k| received_ff * db[k]);
-        let escaped: Rgb = std::array::from_fn(|k| (1.0 - covered) * a_s * db[k]);
+        let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
         self.times.update += t.elapsed().as_secs_f64();

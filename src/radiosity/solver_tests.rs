@@ -388,10 +388,9 @@ fn partial_view(rows: u32, ff: f32) -> FakeHemicube<'static> {
 }
 
 #[test]
-fn closure_delivers_exactly_the_covered_part_of_the_hemisphere() {
+fn closure_delivers_the_larger_of_links_and_coverage_and_keeps_the_balance() {
     // Half the top face painted (rows 0..R/2): the covered fraction is those pixels' delta form
-    // factors over the whole hemicube's, computed here from the delta table itself; the
-    // painted analytic value 0.3 is deliberately not what the pixels say.
+    // factors over the whole hemicube's, computed here from the delta table itself (0.277).
     let deltas = crate::radiosity::hemicube::delta_form_factors(R);
     let total: f64 = deltas.iter().map(|&d| f64::from(d)).sum();
     let r = R as usize;
@@ -400,15 +399,25 @@ fn closure_delivers_exactly_the_covered_part_of_the_hemisphere() {
         .map(|i| f64::from(deltas[i]))
         .sum();
     let covered = painted / total;
+    assert!(covered > 0.2 && covered < 0.3, "{covered}");
     let rho = [0.5, 0.25, 0.75];
     let scene = facing_squares(rho, [1.0, 2.0, 4.0], rho);
-    for closure in [true, false] {
+    // (painted analytic value, rows painted, closure) -> the fraction delivered.
+    let cases = [
+        (0.2, R / 2, true, covered), // links short of the coverage: scaled up to it
+        (0.4, R / 2, true, 0.4),     // links above it (a sub-pixel receiver): kept
+        (1.5, R, true, 1.0),         // never more than all that was sent
+        (0.2, R / 2, false, 0.2),    // the paper's method: the links as they are
+    ];
+    for (ff, rows, closure, delivered) in cases {
+        let covered = if rows == R { 1.0 } else { covered };
         let mut s = settings(&scene, 2.0);
         s.closure = closure;
-        s.shots = Some(6);
-        let (mut solver, _) = make_solver(&scene, s, partial_view(R / 2, 0.3));
-        for _ in 0..6 {
-            let before: Vec<Rgb> = (0..2).map(|p| solver.hierarchy.unpushed(p, NodeId::ROOT)).collect();
+        s.shots = Some(4);
+        let (mut solver, _) = make_solver(&scene, s, partial_view(rows, ff as f32));
+        for _ in 0..4 {
+            let before: Vec<Rgb> =
+                (0..2).map(|p| solver.hierarchy.unpushed(p, NodeId::ROOT)).collect();
             let r = solver.step().unwrap().unwrap().clone();
             let receiver = 1 - r.polygon;
             let got = solver.hierarchy.unpushed(receiver, NodeId::ROOT);
@@ -416,19 +425,17 @@ fn closure_delivers_exactly_the_covered_part_of_the_hemisphere() {
             for k in 0..3 {
                 // What the receiver's pending radiosity rose by, as incident power (unit area).
                 let incident = (got[k] - before[receiver][k]) / rho_r[k];
-                assert!(close(incident, r.received[k], 1e-12), "{k}: {incident} vs {}", r.received[k]);
-                // Escaped: the uncovered part, independently of the links.
-                assert!(close(r.escaped[k], (1.0 - covered) * r.sent[k], 1e-12));
+                assert!(close(incident, r.received[k], 1e-12), "{incident} vs {}", r.received[k]);
+                assert!(close(r.received[k], delivered * r.sent[k], 1e-6), "ff {ff}");
                 if closure {
-                    assert!(close(r.received[k], covered * r.sent[k], 1e-12));
                     assert!((r.sent[k] - r.received[k] - r.escaped[k]).abs() <= 1e-9 * r.sent[k].abs());
+                    assert!(r.escaped[k] <= (1.0 - covered) * r.sent[k] + 1e-12);
                 } else {
-                    // The paper's method delivers the painted analytic value, 0.3 of the shot.
-                    assert!(close(r.received[k], 0.3 * r.sent[k], 1e-6));
+                    // Escaped: the pixels that saw nothing, independently of the links.
+                    assert!(close(r.escaped[k], (1.0 - covered) * r.sent[k], 1e-12));
                 }
             }
-            let expected_scale = if closure { covered / 0.3 } else { 1.0 };
-            assert!(close(r.closure_scale, expected_scale, 1e-6), "{}", r.closure_scale);
+            assert!(close(r.closure_scale, delivered / ff, 1e-6), "ff {ff}: {}", r.closure_scale);
         }
     }
 }
