@@ -101,19 +101,25 @@ fn thin_strips_along_a_contact_edge() {
         }
         let scene = miprad::session::mesh(&whole, &s);
         assert!(scene.polygons.len() > 2, "the strip is cut");
-        let b = receiver_b(&gpu, &scene, &s);
-        let mut sp = s.clone();
+        // The paper's method (no closure) is the leaf midpoint rule on the GPU; closure (the
+        // default) also delivers what the pixels saw where the links fall short.
+        let mut paper = s.clone();
+        paper.closure = false;
+        let b = receiver_b(&gpu, &scene, &paper);
+        let closed = receiver_b(&gpu, &scene, &s);
+        let mut sp = paper.clone();
         sp.variant = Variant::Hemicube;
         let pixel = receiver_b(&gpu, &scene, &sp);
         let hier = Hierarchy::new(&scene, &s.hierarchy).unwrap();
         let mid = object_midpoint_b(&scene, &hier, 1, &whole.polygons[0].corners);
         let rel = b / exact - 1.0;
         eprintln!(
-            "| thin strip, C-14 W {w} H {h}, patch {:.4} ({} polygons) | {exact:.7} | {b:.7} ({rel:+.2e}; leaf midpoint rule {:+.2e}), hemicube {:+.2e} | default | |",
+            "| thin strip, C-14 W {w} H {h}, patch {:.4} ({} polygons) | {exact:.7} | {b:.7} ({rel:+.2e}; leaf midpoint rule {:+.2e}), hemicube {:+.2e}, with closure {:+.2e} | default | |",
             s.hierarchy.patch_size,
             scene.polygons.len(),
             mid / exact - 1.0,
-            pixel / exact - 1.0
+            pixel / exact - 1.0,
+            closed / exact - 1.0
         );
         assert!(
             (b / mid - 1.0).abs() < 1e-2,
@@ -122,6 +128,8 @@ fn thin_strips_along_a_contact_edge() {
         if patch.is_some() || w < h {
             assert!(rel.abs() < 2e-2, "W {w} H {h}: {b} vs {exact}");
         }
+        // Measured with closure: +5.0e-4 and -1.5e-3 at the default patch size.
+        assert!((closed / exact - 1.0).abs() < 2e-2, "W {w} H {h} closed: {closed} vs {exact}");
     }
     assert_clean(&gpu);
 }
@@ -248,6 +256,12 @@ fn a_long_floor_kept_whole_matches_its_own_midpoint_rule() {
         let mut s = settings(&scene, Variant::HybridClamp);
         s.hierarchy.max_aspect = 0.0;
         assert_eq!(miprad::session::mesh(&scene, &s).polygons.len(), 2);
+        // Closure (the default) lifts the contact row to what the pixels saw: measured
+        // +9.6e-5 of C-14 at L 20, against the midpoint rule's -6.7 %.
+        let closed = receiver_b(&gpu, &scene, &s);
+        eprintln!("| grazing, kept whole, L {l}, with closure | {exact:.7} | {closed:.7} ({:+.2e}) |", closed / exact - 1.0);
+        assert!((closed / exact - 1.0).abs() < 1e-2, "L {l} closed: {closed} vs {exact}");
+        s.closure = false;
         let b = receiver_b(&gpu, &scene, &s);
         let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
         let midpoint = leaf_midpoint_b(&scene, &h, 1, 0);

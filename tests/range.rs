@@ -19,15 +19,23 @@ use miprad::vk::Gpu;
 // epsilon (the near plane, the horizon clip and the on-edge test are relative to the scene or
 // to the edge), so at power-of-two scales, where every f32 and f64 operation scales exactly,
 // the object means must be bit-identical. At decimal scales the rounding of the scaled
-// corners differs, a few edge pixels flip per shot and the shooter order can change (1,335
-// instead of 1,337 shots at 1e4): measured 4.1e-4 (1e-3) and 8.7e-4 (1e4) relative over
-// ~1,300 shots; 2e-3 holds them, below the method's own error (0.5 %).
+// corners differs, a few edge pixels flip per shot and the shooter order can change: with
+// plain shooting to unshot 1 % measured 4.1e-4 (1e-3) and 8.7e-4 (1e4) relative over ~1,300
+// shots. Since the default stop became an error estimate of 1 % (with overshooting, ~400
+// shots), two runs can stop a few shots apart with up to 1 % still to move (measured 3e-3 to
+// 8e-3), which is the stop, not the scale: so the solves here run to an estimate of 1e-4
+// (measured then 9.4e-5 at 1e-3 and 4.6e-5 at 1e4).
 #[test]
 fn closed_box_at_1e_minus_3_1_and_1e4_units_gives_the_same_radiosity() {
     let mut base = closed_box([1.0, 1.3, 0.8], 0.6, 0.0);
     base.polygons[1].emission = [1.0; 3];
     let gpu = gpu();
-    let reference = solve_means(&gpu, &base, &settings(&base, Variant::HybridClamp));
+    let converged = |scene: &Scene| {
+        let mut s = settings(scene, Variant::HybridClamp);
+        s.tolerance = Some(1e-4);
+        s
+    };
+    let reference = solve_means(&gpu, &base, &converged(&base));
     for (k, tol) in [
         (1.0 / 1024.0, 0.0),
         (8192.0, 0.0),
@@ -35,7 +43,7 @@ fn closed_box_at_1e_minus_3_1_and_1e4_units_gives_the_same_radiosity() {
         (1e4, 2e-3),
     ] {
         let scene = scaled_scene(&base, k);
-        let means = solve_means(&gpu, &scene, &settings(&scene, Variant::HybridClamp));
+        let means = solve_means(&gpu, &scene, &converged(&scene));
         let mut worst: f64 = 0.0;
         for ((name, a), (_, b)) in reference.iter().zip(&means) {
             let rel = (b[0] / a[0] - 1.0).abs();

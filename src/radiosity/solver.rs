@@ -537,11 +537,15 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // what is left leaves the scene. Inside a closed box `covered` is 1, so each shot
         // delivers exactly what it sends.
         let a_s = shooter.area;
+        // A black receiver only absorbs: its pixels say how much (leave-out keeps it as one
+        // root node, whose centre's analytic value stands for nothing).
+        let black = |p: usize| self.scene.polygons[p].reflectance == [0.0; 3];
+        let ff = |l: &Link| if black(l.polygon) { l.pixel_ff } else { l.form_factor };
         let link_sum: f64 = self
             .links
             .iter()
-            .filter(|l| l.form_factor > 0.0)
-            .map(|l| self.hierarchy.area(l.polygon, l.node) * l.form_factor)
+            .filter(|l| ff(l) > 0.0)
+            .map(|l| self.hierarchy.area(l.polygon, l.node) * ff(l))
             .sum();
         let covered = decode.covered.clamp(0.0, 1.0);
         let linked = link_sum / a_s;
@@ -561,19 +565,26 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
         for link in &self.links {
+            let rho = self.scene.polygons[link.polygon].reflectance;
+            if rho == [0.0; 3] {
+                // Absorbed: counted as received, nothing to update.
+                let f = ff(link);
+                if f > 0.0 {
+                    received_ff += self.hierarchy.area(link.polygon, link.node) * f * scale;
+                    if leave_out {
+                        self.left_out.updates_skipped += 1;
+                    }
+                }
+                continue;
+            }
             if link.form_factor <= 0.0 {
                 continue;
             }
-            let rho = self.scene.polygons[link.polygon].reflectance;
             let f = link.form_factor * scale;
             let a = self.hierarchy.area(link.polygon, link.node);
             received_ff += a * f;
             for k in 0..3 {
                 returned[k] += rho[k] * a * f;
-            }
-            if leave_out && rho == [0.0; 3] {
-                self.left_out.updates_skipped += 1;
-                continue;
             }
             let d = [rho[0] * db[0] * f, rho[1] * db[1] * f, rho[2] * db[2] * f];
             self.hierarchy.add_unpushed(link.polygon, link.node, d);
