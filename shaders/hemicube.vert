@@ -1,7 +1,9 @@
 #version 450
 // Hemicube pass, one draw per face: positions are relative to the scene's centre (f32 keeps
 // relative precision at any scale); the shooter's plane clips everything behind it, including
-// the shooter itself and anything coplanar with it.
+// the shooter itself and anything coplanar with it. The same shader feeds the depth-only
+// pre-pass and the EQUAL colour pass after it: `invariant` makes both compute bit-identical
+// positions, so each visible fragment's depth equals the one the pre-pass wrote.
 
 layout(location = 0) in vec3 in_pos;
 layout(location = 1) in uint in_poly;
@@ -18,6 +20,7 @@ out gl_PerVertex {
     vec4 gl_Position;
     float gl_ClipDistance[1];
 };
+invariant gl_Position;
 
 void main() {
     vec3 centre = vec3(pc.shooter[1].w, pc.shooter[2].w, pc.shooter[3].w);

@@ -75,6 +75,7 @@ impl<'s> Session<'s> {
                 .unwrap_or_default(),
             acos_scale: table.as_ref().map(|t| t.scale() as f32).unwrap_or(0.0),
             floor_shader: settings.floor_shader,
+            depth_prepass: settings.depth_prepass,
         };
         let hemicube = VkHemicube::new(gpu, scene, &desc)?;
         let solver = Solver::new(scene, hierarchy, hemicube, settings.clone())?;

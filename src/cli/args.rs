@@ -107,6 +107,9 @@ pub(crate) struct SolveArgs {
     /// Timing floor: the same pass with a trivial ID-only fragment shader (results meaningless).
     #[arg(long)]
     pub floor_shader: bool,
+    /// Shade every rasterised fragment in one pass instead of a depth pre-pass then the visible ones (same pixels; for comparison).
+    #[arg(long)]
+    pub no_depth_prepass: bool,
     /// Write the JSON report here.
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
@@ -122,6 +125,7 @@ impl SolveArgs {
         s.shots = self.shots;
         s.until = self.until;
         s.floor_shader = self.floor_shader;
+        s.depth_prepass = !self.no_depth_prepass;
         s.overshoot = self.overshoot;
         s.relax = self.relax;
         s.hierarchy.leave_out = !self.no_leave_out;

@@ -28,6 +28,7 @@ pub struct SolveSettings {
     pub until: Option<f64>,
     /// Timing floor: render with a trivial ID-only fragment shader (results meaningless).
     pub floor_shader: bool,
+    pub depth_prepass: bool,
     /// Overshooting (Feda and Purgathofer 1992): each shooter also shoots its share of the
     /// ambient unshot radiosity ahead of time, leaving itself a negative residual.
     pub overshoot: bool,
@@ -58,6 +59,7 @@ impl SolveSettings {
             shots: None,
             until: None,
             floor_shader: false,
+            depth_prepass: true,
             overshoot: false,
             relax: false,
         }

@@ -56,6 +56,19 @@ pub struct GpuShared {
 #[derive(Default)]
 struct Messages(Mutex<Vec<String>>);
 
+/// Driver messages known to be false alarms, each matched on its whole distinctive text so
+/// that nothing else goes uncollected. Mesa 22.3's SPIR-V front end (its `vk_nir.c`, message
+/// type general, not the validation layer) warns "Decoration not allowed on struct members"
+/// on the `Invariant` member decoration glslang gives `gl_Position` for `invariant
+/// gl_Position` (`shaders/hemicube.vert`), and applies the decoration all the same through
+/// its variable pass; later Mesa drops the warning.
+const FALSE_ALARMS: &[&str] = &["Decoration not allowed on struct members: SpvDecorationInvariant"];
+
+/// Whether a message's text is one of the [`FALSE_ALARMS`].
+fn false_alarm(text: &str) -> bool {
+    FALSE_ALARMS.iter().any(|f| text.contains(f))
+}
+
 unsafe extern "system" fn debug_callback(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
     _types: vk::DebugUtilsMessageTypeFlagsEXT,
@@ -77,6 +90,9 @@ unsafe extern "system" fn debug_callback(
                 CStr::from_ptr(d.p_message).to_string_lossy().into_owned()
             }
         };
+        if false_alarm(&text) {
+            return vk::FALSE;
+        }
         let messages = unsafe { &*(user as *const Messages) };
         if let Ok(mut m) = messages.0.lock() {
             m.push(format!("{severity:?}: {text}"));
@@ -429,4 +445,19 @@ pub fn list_devices() -> Result<Vec<String>> {
         });
     unsafe { instance.destroy_instance(None) };
     names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::false_alarm;
+
+    #[test]
+    fn only_the_named_false_alarm_is_dropped() {
+        let mesa = "SPIR-V offset 700: SPIR-V WARNING:\n    Decoration not allowed on struct members: SpvDecorationInvariant\n    700 bytes into the SPIR-V binary";
+        assert!(false_alarm(mesa));
+        assert!(!false_alarm(
+            "SPIR-V WARNING: Decoration not allowed on struct members: SpvDecorationRestrict"
+        ));
+        assert!(!false_alarm("Validation Error: [ VUID-vkCmdDraw-None-02859 ]"));
+    }
 }

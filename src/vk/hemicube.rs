@@ -3,6 +3,16 @@
 //! the persistently mapped [`Staging`] buffer, one fence wait per shot, GPU timestamps around
 //! the raster and around the copy.
 //!
+//! With [`HemicubeDesc::depth_prepass`] (the default) the render pass draws the five faces
+//! twice in its one subpass: first depth only (no fragment shader, `GREATER` with writes),
+//! then with the analytic shader, depth `EQUAL` and no writes, so each visible pixel runs the
+//! expensive shader once instead of once per rasterised fragment. Draws in one subpass see the
+//! depth earlier draws wrote (rasterisation order), so no dependency or second subpass is
+//! needed. The pixels are the single pass's bit for bit: both draws use the same vertex shader
+//! (`invariant gl_Position`), viewports and index list, and the colour draw takes the triangles
+//! in reverse order, because among fragments tied at the nearest depth `GREATER` keeps the
+//! first drawn and `EQUAL` the last (hall columns standing on the floor tie).
+//!
 //! The scene is uploaded once: every polygon's triangles in one vertex buffer (positions
 //! relative to the scene's centre, plus the polygon index), the polygons' corners, normals and
 //! depths in a storage buffer the fragment shader reads, and the shared ID texture.
@@ -11,7 +21,7 @@ use super::commands::Commands;
 use super::id_texture::IdTexture;
 use super::memory::{Buffer, Staging};
 use super::mesh::{corners_relative, relative, Mesh};
-use super::pipeline::{GraphicsPipeline, GraphicsPipelineDesc};
+use super::pipeline::{DepthMode, GraphicsPipeline, GraphicsPipelineDesc};
 use super::target::{read_rgba32f, ColorDepthTarget, TargetDesc};
 use super::timer::Timer;
 use super::Gpu;
@@ -51,6 +61,10 @@ pub struct HemicubeDesc {
     pub acos_scale: f32,
     /// Use the trivial ID-only fragment shader: the pass's timing floor (results meaningless).
     pub floor_shader: bool,
+    /// Draw depth first, then shade only the fragments at the nearest depth: the same pixels,
+    /// each visible pixel shaded once. Ignored with `floor_shader`, which stays one pass (its
+    /// shader costs less than a pre-pass).
+    pub depth_prepass: bool,
 }
 
 /// One polygon as the fragment shader reads it (std430).
@@ -79,9 +93,13 @@ pub struct VkHemicube {
     // pipeline and its descriptor set, the target, then the resources they use.
     commands: Commands,
     pipeline: GraphicsPipeline,
+    /// The depth-only pre-pass, drawn before `pipeline` (then `DepthMode::Equal`).
+    prepass: Option<GraphicsPipeline>,
     target: ColorDepthTarget,
     mesh: Mesh,
-    /// Per-shot index list of the polygons left after culling (host-visible, rewritten).
+    /// Per-shot index list of the polygons drawn (host-visible, rewritten): after culling, or
+    /// all of them when a pre-pass needs the reversed order. With a pre-pass the list is
+    /// followed by the same triangles in reverse order, for the colour draw.
     indices: Buffer,
     index_count: u32,
     _polys: Buffer,
@@ -171,10 +189,11 @@ impl VkHemicube {
         )?;
         let staging = Staging::new(gpu, (pixel_count(max_res) * 16) as u64)?;
         let timer = Timer::new(gpu, 2)?;
+        let prepass = desc.depth_prepass && !desc.floor_shader;
         let indices = Buffer::new(
             gpu,
             "hemicube indices",
-            4 * u64::from(mesh.vertex_count.max(1)),
+            4 * u64::from(mesh.vertex_count.max(1)) * if prepass { 2 } else { 1 },
             vk::BufferUsageFlags::INDEX_BUFFER,
             gpu_allocator::MemoryLocation::CpuToGpu,
         )?;
@@ -184,19 +203,44 @@ impl VkHemicube {
             &GraphicsPipelineDesc {
                 what: "hemicube",
                 vert_spv: VERT_SPV,
-                frag_spv: if desc.floor_shader {
+                frag_spv: Some(if desc.floor_shader {
                     FLOOR_FRAG_SPV
                 } else {
                     FRAG_SPV
-                },
+                }),
                 frag_constants: &[u32::from(desc.acos_table)],
                 push_size: std::mem::size_of::<Push>() as u32,
                 // The hemicube sees both sides: a back face occludes (the shader writes it 0).
                 cull_mode: vk::CullModeFlags::NONE,
+                depth: if prepass {
+                    DepthMode::Equal
+                } else {
+                    DepthMode::Nearest
+                },
                 sampled: (texture.image.view, texture.sampler),
                 storage: &[poly_buf.raw, acos_buf.raw],
             },
         )?;
+        // The same vertex shader, culling and layout; no fragment shader, no colour writes.
+        let prepass = if prepass {
+            Some(GraphicsPipeline::new(
+                gpu,
+                target.render_pass,
+                &GraphicsPipelineDesc {
+                    what: "hemicube depth pre-pass",
+                    vert_spv: VERT_SPV,
+                    frag_spv: None,
+                    frag_constants: &[],
+                    push_size: std::mem::size_of::<Push>() as u32,
+                    cull_mode: vk::CullModeFlags::NONE,
+                    depth: DepthMode::Nearest,
+                    sampled: (texture.image.view, texture.sampler),
+                    storage: &[poly_buf.raw, acos_buf.raw],
+                },
+            )?)
+        } else {
+            None
+        };
         let commands = Commands::new(gpu)?;
         Ok(VkHemicube {
             gpu: gpu.clone(),
@@ -208,6 +252,7 @@ impl VkHemicube {
             max_res,
             commands,
             pipeline,
+            prepass,
             target,
             mesh,
             indices,
@@ -220,7 +265,15 @@ impl VkHemicube {
         })
     }
 
-    fn record(&self, shot: &Shot, faces: Option<[bool; 5]>) -> Result<()> {
+    /// Whether this pass draws a depth pre-pass (asked for, and not the floor shader).
+    pub fn depth_prepass(&self) -> bool {
+        self.prepass.is_some()
+    }
+
+    /// Records one shot. `indexed`: draw the index list (`index_count` indices, with a
+    /// pre-pass followed by their reverse) rather than every vertex; `faces`: which faces to
+    /// draw (all when `None`).
+    fn record(&self, shot: &Shot, indexed: bool, faces: Option<[bool; 5]>) -> Result<()> {
         let d = &self.gpu.device;
         let res = shot.res;
         let area = vk::Extent2D {
@@ -231,10 +284,9 @@ impl VkHemicube {
         self.timer.reset(cmd);
         self.timer.begin(cmd, SCOPE_RASTER);
         self.target.begin_pass(cmd, area);
-        self.pipeline.bind(cmd);
         unsafe {
             d.cmd_bind_vertex_buffers(cmd, 0, &[self.mesh.buffer.raw], &[0]);
-            if faces.is_some() {
+            if indexed {
                 d.cmd_bind_index_buffer(cmd, self.indices.raw, 0, vk::IndexType::UINT32);
             }
         }
@@ -252,35 +304,47 @@ impl VkHemicube {
         shooter[1][3] = centre[0];
         shooter[2][3] = centre[1];
         shooter[3][3] = centre[2];
-        for face in 0..5 {
-            if faces.is_some_and(|f| !f[face]) {
-                continue;
-            }
-            let (x0, y0, w, h) = viewport(face, res);
-            self.pipeline.set_viewport(
-                cmd,
-                vk::Rect2D {
-                    offset: vk::Offset2D {
-                        x: x0 as i32,
-                        y: y0 as i32,
+        let pushes: Vec<(usize, Push)> = (0..5)
+            .filter(|&face| faces.is_none_or(|f| f[face]))
+            .map(|face| {
+                let m: Mat4 = face_matrix(shot, face, self.origin, self.near).as_mat4();
+                let push = Push {
+                    view_proj: m.to_cols_array(),
+                    shooter,
+                };
+                (face, push)
+            })
+            .collect();
+        // The pre-pass draws the list forwards; the colour draw after it the reversed copy
+        // that follows, so a depth tie goes to the triangle a single pass would keep.
+        let draws = match &self.prepass {
+            Some(pre) => vec![(pre, 0), (&self.pipeline, self.index_count)],
+            None => vec![(&self.pipeline, 0)],
+        };
+        for (pipeline, first_index) in draws {
+            pipeline.bind(cmd);
+            for (face, push) in &pushes {
+                let (x0, y0, w, h) = viewport(*face, res);
+                pipeline.set_viewport(
+                    cmd,
+                    vk::Rect2D {
+                        offset: vk::Offset2D {
+                            x: x0 as i32,
+                            y: y0 as i32,
+                        },
+                        extent: vk::Extent2D {
+                            width: w,
+                            height: h,
+                        },
                     },
-                    extent: vk::Extent2D {
-                        width: w,
-                        height: h,
-                    },
-                },
-            );
-            let m: Mat4 = face_matrix(shot, face, self.origin, self.near).as_mat4();
-            let push = Push {
-                view_proj: m.to_cols_array(),
-                shooter,
-            };
-            self.pipeline.push(cmd, &push);
-            unsafe {
-                if faces.is_some() {
-                    d.cmd_draw_indexed(cmd, self.index_count, 1, 0, 0, 0);
-                } else {
-                    d.cmd_draw(cmd, self.mesh.vertex_count, 1, 0, 0);
+                );
+                pipeline.push(cmd, push);
+                unsafe {
+                    if indexed {
+                        d.cmd_draw_indexed(cmd, self.index_count, 1, first_index, 0, 0);
+                    } else {
+                        d.cmd_draw(cmd, self.mesh.vertex_count, 1, 0, 0);
+                    }
                 }
             }
         }
@@ -291,22 +355,42 @@ impl VkHemicube {
         self.timer.end(cmd, SCOPE_COPY);
         self.commands.end()
     }
+
+    /// Writes the index list of `polygons`' triangles, with a pre-pass followed by the same
+    /// triangles in reverse order (each triangle's corners in their own order, so its
+    /// provoking vertex and clipping stay the same).
+    fn write_indices(&mut self, polygons: impl Iterator<Item = usize>) -> Result<()> {
+        let mut list = Vec::with_capacity(self.mesh.vertex_count as usize);
+        for p in polygons {
+            let (first, count) = self.mesh.poly_vertices[p];
+            list.extend(first..first + count);
+        }
+        let count = list.len();
+        if self.prepass.is_some() {
+            list.reserve(count);
+            for k in (0..count / 3).rev() {
+                list.extend_from_within(3 * k..3 * k + 3);
+            }
+        }
+        self.indices.write(&list)?;
+        self.index_count = count as u32;
+        Ok(())
+    }
 }
 
 impl Hemicube for VkHemicube {
     fn render(&mut self, shot: &Shot) -> Result<Readback<'_>> {
-        self.render_impl(shot, None)
+        // One pass draws every vertex; a pre-pass needs the list for its reversed copy.
+        let indexed = self.prepass.is_some();
+        if indexed {
+            self.write_indices(0..self.mesh.poly_vertices.len())?;
+        }
+        self.render_impl(shot, indexed, None)
     }
 
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>> {
-        let mut list = Vec::with_capacity(self.mesh.vertex_count as usize);
-        for &p in &culling.polygons {
-            let (first, count) = self.mesh.poly_vertices[p as usize];
-            list.extend(first..first + count);
-        }
-        self.indices.write(&list)?;
-        self.index_count = list.len() as u32;
-        self.render_impl(shot, Some(culling.faces))
+        self.write_indices(culling.polygons.iter().map(|&p| p as usize))?;
+        self.render_impl(shot, true, Some(culling.faces))
     }
 
     fn max_res(&self) -> u32 {
@@ -315,7 +399,12 @@ impl Hemicube for VkHemicube {
 }
 
 impl VkHemicube {
-    fn render_impl(&mut self, shot: &Shot, faces: Option<[bool; 5]>) -> Result<Readback<'_>> {
+    fn render_impl(
+        &mut self,
+        shot: &Shot,
+        indexed: bool,
+        faces: Option<[bool; 5]>,
+    ) -> Result<Readback<'_>> {
         if shot.res < 2 || !shot.res.is_multiple_of(2) || shot.res > self.max_res {
             return Err(Error::setting(
                 Setting::MaxRes,
@@ -325,7 +414,7 @@ impl VkHemicube {
                 ),
             ));
         }
-        self.record(shot, faces)?;
+        self.record(shot, indexed, faces)?;
         let t0 = Instant::now();
         self.commands.submit_and_wait()?;
         let scopes = self.timer.read()?;

@@ -1,11 +1,12 @@
 //! The graphics pipeline both passes draw the scene's [`Vertex`] stream with, and what it binds.
 //!
-//! Fixed: triangle lists; reversed-Z depth (test and write, `GREATER`); one colour attachment
-//! written without blending; viewport and scissor dynamic (one pass draws several faces); one
-//! descriptor set whose binding 0 is a combined image sampler and bindings 1.. storage buffers,
-//! all read by the fragment stage; one push-constant block shared by the vertex and fragment
-//! stages. Chosen per pass by [`GraphicsPipelineDesc`]: the shaders, the fragment shader's
-//! specialisation constants, the push-constant size, the cull mode and what is bound.
+//! Fixed: triangle lists; reversed-Z depth; one colour attachment written without blending;
+//! viewport and scissor dynamic (one pass draws several faces); one descriptor set whose
+//! binding 0 is a combined image sampler and bindings 1.. storage buffers, all read by the
+//! fragment stage; one push-constant block shared by the vertex and fragment stages. Chosen per
+//! pass by [`GraphicsPipelineDesc`]: the shaders (no fragment shader: a depth-only pre-pass that
+//! writes no colour), the fragment shader's specialisation constants, the push-constant size,
+//! the cull mode, the depth test ([`DepthMode`]) and what is bound.
 
 use super::mesh::Vertex;
 use super::{vk_err, Gpu};
@@ -17,16 +18,29 @@ pub(crate) struct GraphicsPipelineDesc<'a> {
     /// Names the pass in errors.
     pub what: &'static str,
     pub vert_spv: &'a [u8],
-    pub frag_spv: &'a [u8],
+    /// `None`: no fragment stage and the colour attachment's writes masked off, a depth-only
+    /// pass.
+    pub frag_spv: Option<&'a [u8]>,
     /// The fragment shader's specialisation constants: `constant_id = i` is `frag_constants[i]`.
     pub frag_constants: &'a [u32],
     /// Bytes of the push-constant block.
     pub push_size: u32,
     pub cull_mode: vk::CullModeFlags,
+    pub depth: DepthMode,
     /// Binding 0: the image view and sampler, in `SHADER_READ_ONLY_OPTIMAL` when drawn.
     pub sampled: (vk::ImageView, vk::Sampler),
     /// Bindings 1, 2, ...: whole buffers.
     pub storage: &'a [vk::Buffer],
+}
+
+/// The depth test and write of a [`GraphicsPipeline`] (reversed-Z: greater is nearer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum DepthMode {
+    /// Test `GREATER` and write: the nearest fragment so far wins, a tie keeps the earlier one.
+    Nearest,
+    /// Test `EQUAL`, no writes: only fragments at the depth an earlier pass left pass, every
+    /// one of them (a tie is won by the last drawn).
+    Equal,
 }
 
 /// Owns the pipeline, its layout and its one descriptor set (with the set's layout and pool).
@@ -162,9 +176,10 @@ impl GraphicsPipeline {
         self.layout = unsafe { d.create_pipeline_layout(&info, None) }
             .map_err(vk_err("vkCreatePipelineLayout"))?;
         let vert = shader_module(&self.gpu, desc.vert_spv)?;
-        let frag = match shader_module(&self.gpu, desc.frag_spv) {
-            Ok(f) => f,
-            Err(e) => {
+        let frag = match desc.frag_spv.map(|spv| shader_module(&self.gpu, spv)) {
+            None => vk::ShaderModule::null(),
+            Some(Ok(f)) => f,
+            Some(Err(e)) => {
                 unsafe { d.destroy_shader_module(vert, None) };
                 return Err(e);
             }
@@ -198,6 +213,11 @@ impl GraphicsPipeline {
                 .name(c"main"),
             frag_stage,
         ];
+        let stages = if desc.frag_spv.is_some() {
+            &stages[..]
+        } else {
+            &stages[..1]
+        };
         let vertex_input = vk::PipelineVertexInputStateCreateInfo::default()
             .vertex_binding_descriptions(&Vertex::BINDINGS)
             .vertex_attribute_descriptions(&Vertex::ATTRIBUTES);
@@ -213,18 +233,26 @@ impl GraphicsPipeline {
             .line_width(1.0);
         let multisample = vk::PipelineMultisampleStateCreateInfo::default()
             .rasterization_samples(vk::SampleCountFlags::TYPE_1);
+        let (compare, write) = match desc.depth {
+            DepthMode::Nearest => (vk::CompareOp::GREATER, true),
+            DepthMode::Equal => (vk::CompareOp::EQUAL, false),
+        };
         let depth = vk::PipelineDepthStencilStateCreateInfo::default()
             .depth_test_enable(true)
-            .depth_write_enable(true)
-            .depth_compare_op(vk::CompareOp::GREATER);
+            .depth_write_enable(write)
+            .depth_compare_op(compare);
         let blend_attachments = [vk::PipelineColorBlendAttachmentState::default()
-            .color_write_mask(vk::ColorComponentFlags::RGBA)];
+            .color_write_mask(if desc.frag_spv.is_some() {
+                vk::ColorComponentFlags::RGBA
+            } else {
+                vk::ColorComponentFlags::empty()
+            })];
         let blend =
             vk::PipelineColorBlendStateCreateInfo::default().attachments(&blend_attachments);
         let dynamic_states = [vk::DynamicState::VIEWPORT, vk::DynamicState::SCISSOR];
         let dynamic = vk::PipelineDynamicStateCreateInfo::default().dynamic_states(&dynamic_states);
         let info = [vk::GraphicsPipelineCreateInfo::default()
-            .stages(&stages)
+            .stages(stages)
             .vertex_input_state(&vertex_input)
             .input_assembly_state(&assembly)
             .viewport_state(&viewport)
@@ -239,7 +267,9 @@ impl GraphicsPipeline {
         let result = unsafe { d.create_graphics_pipelines(vk::PipelineCache::null(), &info, None) };
         unsafe {
             d.destroy_shader_module(vert, None);
-            d.destroy_shader_module(frag, None);
+            if frag != vk::ShaderModule::null() {
+                d.destroy_shader_module(frag, None);
+            }
         }
         self.pipeline = result.map_err(|(_, r)| vk_err("vkCreateGraphicsPipelines")(r))?[0];
         Ok(())

@@ -15,7 +15,7 @@
 use super::commands::Commands;
 use super::memory::{Buffer, Image, Staging};
 use super::mesh::{corners_relative, Mesh};
-use super::pipeline::{GraphicsPipeline, GraphicsPipelineDesc};
+use super::pipeline::{DepthMode, GraphicsPipeline, GraphicsPipelineDesc};
 use super::sampler::NearestSampler;
 use super::target::{read_rgba32f, ColorDepthTarget, TargetDesc};
 use super::timer::Timer;
@@ -179,13 +179,14 @@ impl VkView {
             &GraphicsPipelineDesc {
                 what: "camera view",
                 vert_spv: VERT_SPV,
-                frag_spv: FRAG_SPV,
+                frag_spv: Some(FRAG_SPV),
                 frag_constants: &[],
                 push_size: std::mem::size_of::<Push>() as u32,
                 // Corners run counter-clockwise seen from the front, and the projection keeps
                 // the camera's up at the top of the image, so a front face is counter-clockwise
                 // on screen.
                 cull_mode: vk::CullModeFlags::BACK,
+                depth: DepthMode::Nearest,
                 sampled: (atlas_image.view, sampler.raw),
                 storage: &[poly_buf.raw],
             },

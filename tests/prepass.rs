@@ -1,0 +1,194 @@
+//! The depth pre-pass changes no pixel: every shot rendered with it (depth first, then the
+//! analytic shader at depth `EQUAL`) and without it (one pass, the shader on every rasterised
+//! fragment) reads back the same RGBA32F bits, whole and culled as the solver draws it, for
+//! several shooters (emitters, other polygons, sub-nodes) and resolutions, on the shipped
+//! scenes and on exact depth ties (coincident polygons, a back face on a front face).
+
+mod common;
+
+use common::*;
+use miprad::radiosity::cull::Culling;
+use miprad::radiosity::hemicube::{Hemicube, Shot};
+use miprad::radiosity::node::NodeId;
+use miprad::radiosity::solver::SolveSettings;
+use miprad::scene::Scene;
+use miprad::session::Session;
+
+/// A shipped scene as `solve` meshes it.
+fn shipped(name: &str) -> Scene {
+    let path = format!("{}/scenes/{name}/{name}.obj", env!("CARGO_MANIFEST_DIR"));
+    let loaded = Scene::load(std::path::Path::new(&path)).unwrap();
+    miprad::session::mesh(&loaded, &SolveSettings::for_scene(&loaded))
+}
+
+/// Shots of every emitter's root, of `others` polygons spread over the scene, and of a
+/// level-2 sub-node of the first emitter, each at every resolution of `resolutions`.
+fn shots(scene: &Scene, others: usize, resolutions: &[u32]) -> Vec<Shot> {
+    let n = scene.polygons.len();
+    let emitters: Vec<usize> = (0..n).filter(|&p| scene.polygons[p].is_emitter()).collect();
+    let mut polygons = emitters.clone();
+    polygons.extend((0..others).map(|k| (2 * k + 1) * n / (2 * others)));
+    polygons.sort_unstable();
+    polygons.dedup();
+    let mut out = Vec::new();
+    for &res in resolutions {
+        for &p in &polygons {
+            out.push(root_shot(scene, p, res));
+        }
+        if let Some(&e) = emitters.first() {
+            let poly = &scene.polygons[e];
+            let node = NodeId::new(2, 1, 2);
+            out.push(Shot::of_node(e, poly, node, node.area(poly), res));
+        }
+    }
+    out
+}
+
+/// The pixels of one render, whole (`culled` false) or after the solver's culling.
+fn pixels(session: &mut Session, scene: &Scene, shot: &Shot, culled: bool) -> Vec<[u32; 4]> {
+    let hemicube = session.solver.hemicube_mut();
+    let readback = if culled {
+        let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
+        hemicube.render_culled(shot, &culling).unwrap()
+    } else {
+        hemicube.render(shot).unwrap()
+    };
+    readback
+        .pixels
+        .iter()
+        .map(|p| p.map(f32::to_bits))
+        .collect()
+}
+
+/// Renders every shot with and without the pre-pass, whole and culled, and asserts the
+/// read-back bits equal; returns how many pixels were seen (non-zero) in all.
+fn assert_identical(name: &str, scene: &Scene, shots: &[Shot]) -> usize {
+    let gpu = gpu();
+    let mut s = SolveSettings::for_scene(scene);
+    s.max_res = shots.iter().map(|s| s.res).max().unwrap();
+    s.min_res = s.max_res.min(SolveSettings::DEFAULT_MIN_RES);
+    s.depth_prepass = true;
+    let mut with = Session::new(&gpu, scene, &s).unwrap();
+    s.depth_prepass = false;
+    let mut without = Session::new(&gpu, scene, &s).unwrap();
+    assert!(with.solver.hemicube().depth_prepass());
+    assert!(!without.solver.hemicube().depth_prepass());
+    let mut seen = 0;
+    for shot in shots {
+        for culled in [false, true] {
+            let a = pixels(&mut with, scene, shot, culled);
+            let b = pixels(&mut without, scene, shot, culled);
+            assert_eq!(a.len(), b.len());
+            let differ: Vec<usize> = (0..a.len()).filter(|&i| a[i] != b[i]).collect();
+            assert!(
+                differ.is_empty(),
+                "{name}: shooter {} node {:?} R {} culled {culled}: {} of {} pixels differ, first at {}: {:?} with the pre-pass, {:?} without",
+                shot.polygon,
+                shot.node,
+                shot.res,
+                differ.len(),
+                a.len(),
+                differ[0],
+                a[differ[0]],
+                b[differ[0]]
+            );
+            seen += a.iter().filter(|p| p[0] != 0).count();
+        }
+    }
+    assert_clean(&gpu);
+    eprintln!("{name}: {} shots x whole/culled, {seen} pixels seen, all identical", shots.len());
+    seen
+}
+
+#[test]
+fn the_cornell_box_renders_the_same_bits_with_and_without_the_prepass() {
+    let scene = shipped("cornell");
+    let seen = assert_identical("cornell", &scene, &shots(&scene, 4, &[64, 130, 256]));
+    assert!(seen > 100_000);
+}
+
+#[test]
+fn the_room_renders_the_same_bits_with_and_without_the_prepass() {
+    let scene = shipped("room");
+    let seen = assert_identical("room", &scene, &shots(&scene, 3, &[96, 256]));
+    assert!(seen > 100_000);
+}
+
+// The hall's columns stand on its floor: fragments tie at the nearest depth along their
+// bases, where one pass keeps the first drawn and the colour draw after a pre-pass, at
+// EQUAL, would keep the last, but for drawing the triangles in reverse.
+#[test]
+fn the_hall_renders_the_same_bits_with_and_without_the_prepass() {
+    let scene = shipped("hall");
+    let seen = assert_identical("hall", &scene, &shots(&scene, 3, &[64, 256]));
+    assert!(seen > 100_000);
+}
+
+#[test]
+fn closed_forms_render_the_same_bits_with_and_without_the_prepass() {
+    let mut room = closed_box([1.0, 1.5, 0.7], 0.5, 0.0);
+    room.polygons[1].emission = [2.0; 3];
+    assert_identical("closed box", &room, &shots(&room, 6, &[8, 64, 256]));
+    let squares = parallel_squares(0.5);
+    assert_identical("parallel squares", &squares, &shots(&squares, 2, &[32, 256]));
+}
+
+// Exact ties: the receiver twice at the same place (the first drawn wins in one pass), and a
+// back face drawn first on a front face (it wins, writing "nothing"), both under the lamp.
+#[test]
+fn exact_depth_ties_go_to_the_first_drawn_as_in_one_pass() {
+    let floor = [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]];
+    let mut back = floor;
+    back.reverse();
+    let lamp = [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]];
+    let back_first = Scene::from_polygons(
+        "back face first",
+        vec![
+            quad(lamp, 0.0, 1.0, 0),
+            quad(back, 0.5, 0.0, 1),
+            quad(floor, 0.5, 0.0, 2),
+        ],
+        vec!["lamp".into(), "back".into(), "floor".into()],
+    );
+    let twins = Scene::from_polygons(
+        "twins",
+        vec![
+            quad(lamp, 0.0, 1.0, 0),
+            quad(floor, 0.5, 0.0, 1),
+            quad(floor, 0.5, 0.0, 2),
+        ],
+        vec!["lamp".into(), "a".into(), "b".into()],
+    );
+    let shots: Vec<Shot> = [16, 64, 256].map(|r| root_shot(&twins, 0, r)).into();
+    // Drawn whole, the back face ties with the floor everywhere and wins; culled, it is left
+    // out and the floor is seen.
+    assert!(assert_identical("back face first", &back_first, &shots) > 0);
+    assert!(assert_identical("twins", &twins, &shots) > 0);
+    let gpu = gpu();
+    let mut s = SolveSettings::for_scene(&twins);
+    s.max_res = 64;
+    let mut with = Session::new(&gpu, &twins, &s).unwrap();
+    let ids = pixels(&mut with, &twins, &root_shot(&twins, 0, 64), false);
+    assert!(ids.iter().any(|p| f32::from_bits(p[0]) == 2.0));
+    assert!(ids.iter().all(|p| f32::from_bits(p[0]) != 3.0), "the second twin won a tie");
+    let mut with = Session::new(&gpu, &back_first, &s).unwrap();
+    let ids = pixels(&mut with, &back_first, &root_shot(&back_first, 0, 64), false);
+    assert!(ids.iter().all(|p| p[0] == 0), "the floor won a tie with the back face drawn first");
+    assert_clean(&gpu);
+}
+
+// The floor shader stays one pass whatever the setting (its shader costs less than a
+// pre-pass), and renders.
+#[test]
+fn the_floor_shader_draws_no_prepass() {
+    let scene = parallel_squares(0.5);
+    let gpu = gpu();
+    let mut s = SolveSettings::for_scene(&scene);
+    s.floor_shader = true;
+    assert!(s.depth_prepass);
+    let mut floor = Session::new(&gpu, &scene, &s).unwrap();
+    assert!(!floor.solver.hemicube().depth_prepass());
+    let ids = pixels(&mut floor, &scene, &root_shot(&scene, 0, 64), true);
+    assert!(ids.iter().any(|p| f32::from_bits(p[0]) == 2.0));
+    assert_clean(&gpu);
+}
