@@ -125,12 +125,15 @@ fn the_hall_renders_the_same_bits_with_and_without_the_prepass() {
 }
 
 #[test]
-fn closed_forms_render_the_same_bits_with_and_without_the_prepass() {
+fn scenes_built_in_code_render_the_same_bits_with_and_without_the_prepass() {
     let mut room = closed_box([1.0, 1.5, 0.7], 0.5, 0.0);
     room.polygons[1].emission = [2.0; 3];
     assert_identical("closed box", &room, &shots(&room, 6, &[8, 64, 256]));
     let squares = parallel_squares(0.5);
     assert_identical("parallel squares", &squares, &shots(&squares, 2, &[32, 256]));
+    // Quads crossing each other and each other's horizons, heavy overdraw.
+    let quads = random_quads(300, &mut xorshift(0x5EED_0F_D3F7));
+    assert_identical("random quads", &quads, &shots(&quads, 6, &[64, 256]));
 }
 
 // Exact ties: the receiver twice at the same place (the first drawn wins in one pass), and a
@@ -190,5 +193,57 @@ fn the_floor_shader_draws_no_prepass() {
     assert!(!floor.solver.hemicube().depth_prepass());
     let ids = pixels(&mut floor, &scene, &root_shot(&scene, 0, 64), true);
     assert!(ids.iter().any(|p| f32::from_bits(p[0]) == 2.0));
+    assert_clean(&gpu);
+}
+
+/// Median per-shot raster time (the GPU timestamps around the whole render pass) of `shots`
+/// culled as the solver draws them, after one discarded warm-up render.
+fn median_raster(session: &mut Session, scene: &Scene, shots: &[Shot]) -> f64 {
+    session.warm_up().unwrap();
+    let mut t: Vec<f64> = shots
+        .iter()
+        .map(|shot| {
+            let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
+            let hemicube = session.solver.hemicube_mut();
+            hemicube.render_culled(shot, &culling).unwrap().timing.raster_s
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+// Timings only printed (the machine is shared and noisy): the pre-pass, one pass and the
+// floor shader on the same shots, interleaved per scene. Random quads overdraw heavily.
+#[test]
+#[ignore = "benchmark: ~1 min on lavapipe"]
+fn prepass_raster_time_against_one_pass_and_the_floor() {
+    let gpu = gpu();
+    let quads = random_quads(3000, &mut xorshift(0x5EED_0F_D3F7));
+    for (name, scene) in [
+        ("random quads", quads),
+        ("room", shipped("room")),
+        ("hall", shipped("hall")),
+    ] {
+        let shots = shots(&scene, 20, &[256]);
+        let mut s = SolveSettings::for_scene(&scene);
+        let mut with = Session::new(&gpu, &scene, &s).unwrap();
+        s.depth_prepass = false;
+        let mut without = Session::new(&gpu, &scene, &s).unwrap();
+        s.floor_shader = true;
+        let mut floor = Session::new(&gpu, &scene, &s).unwrap();
+        let new = median_raster(&mut with, &scene, &shots);
+        let old = median_raster(&mut without, &scene, &shots);
+        let floor = median_raster(&mut floor, &scene, &shots);
+        eprintln!(
+            "{name}: median raster at R 256 over {} shots: pre-pass {:.2} ms, one pass {:.2} ms, floor {:.2} ms; one pass / pre-pass {:.2}, pre-pass / floor {:.2}, one pass / floor {:.2}",
+            shots.len(),
+            new * 1e3,
+            old * 1e3,
+            floor * 1e3,
+            old / new,
+            new / floor,
+            old / floor
+        );
+    }
     assert_clean(&gpu);
 }
