@@ -96,7 +96,10 @@ fn assert_identical(name: &str, scene: &Scene, shots: &[Shot]) -> usize {
         }
     }
     assert_clean(&gpu);
-    eprintln!("{name}: {} shots x whole/culled, {seen} pixels seen, all identical", shots.len());
+    eprintln!(
+        "{name}: {} shots x whole/culled, {seen} pixels seen, all identical",
+        shots.len()
+    );
     seen
 }
 
@@ -130,10 +133,29 @@ fn scenes_built_in_code_render_the_same_bits_with_and_without_the_prepass() {
     room.polygons[1].emission = [2.0; 3];
     assert_identical("closed box", &room, &shots(&room, 6, &[8, 64, 256]));
     let squares = parallel_squares(0.5);
-    assert_identical("parallel squares", &squares, &shots(&squares, 2, &[32, 256]));
+    assert_identical(
+        "parallel squares",
+        &squares,
+        &shots(&squares, 2, &[32, 256]),
+    );
     // Quads crossing each other and each other's horizons, heavy overdraw.
     let quads = random_quads(300, &mut xorshift(0x5EED_0F_D3F7));
     assert_identical("random quads", &quads, &shots(&quads, 6, &[64, 256]));
+}
+
+/// A unit lamp at z = 1 facing down over two unit quads at z = 0, `first` drawn first.
+fn lamp_over(name: &str, first: [[f64; 3]; 4], second: [[f64; 3]; 4]) -> Scene {
+    let lamp = [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]];
+    let polygons = vec![
+        quad(lamp, 0.0, 1.0, 0),
+        quad(first, 0.5, 0.0, 1),
+        quad(second, 0.5, 0.0, 2),
+    ];
+    Scene::from_polygons(
+        name,
+        polygons,
+        vec!["lamp".into(), "first".into(), "second".into()],
+    )
 }
 
 // Exact ties: the receiver twice at the same place (the first drawn wins in one pass), and a
@@ -143,25 +165,8 @@ fn exact_depth_ties_go_to_the_first_drawn_as_in_one_pass() {
     let floor = [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]];
     let mut back = floor;
     back.reverse();
-    let lamp = [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]];
-    let back_first = Scene::from_polygons(
-        "back face first",
-        vec![
-            quad(lamp, 0.0, 1.0, 0),
-            quad(back, 0.5, 0.0, 1),
-            quad(floor, 0.5, 0.0, 2),
-        ],
-        vec!["lamp".into(), "back".into(), "floor".into()],
-    );
-    let twins = Scene::from_polygons(
-        "twins",
-        vec![
-            quad(lamp, 0.0, 1.0, 0),
-            quad(floor, 0.5, 0.0, 1),
-            quad(floor, 0.5, 0.0, 2),
-        ],
-        vec!["lamp".into(), "a".into(), "b".into()],
-    );
+    let back_first = lamp_over("back face first", back, floor);
+    let twins = lamp_over("twins", floor, floor);
     let shots: Vec<Shot> = [16, 64, 256].map(|r| root_shot(&twins, 0, r)).into();
     // Drawn whole, the back face ties with the floor everywhere and wins; culled, it is left
     // out and the floor is seen.
@@ -173,10 +178,21 @@ fn exact_depth_ties_go_to_the_first_drawn_as_in_one_pass() {
     let mut with = Session::new(&gpu, &twins, &s).unwrap();
     let ids = pixels(&mut with, &twins, &root_shot(&twins, 0, 64), false);
     assert!(ids.iter().any(|p| f32::from_bits(p[0]) == 2.0));
-    assert!(ids.iter().all(|p| f32::from_bits(p[0]) != 3.0), "the second twin won a tie");
+    assert!(
+        ids.iter().all(|p| f32::from_bits(p[0]) != 3.0),
+        "the second twin won a tie"
+    );
     let mut with = Session::new(&gpu, &back_first, &s).unwrap();
-    let ids = pixels(&mut with, &back_first, &root_shot(&back_first, 0, 64), false);
-    assert!(ids.iter().all(|p| p[0] == 0), "the floor won a tie with the back face drawn first");
+    let ids = pixels(
+        &mut with,
+        &back_first,
+        &root_shot(&back_first, 0, 64),
+        false,
+    );
+    assert!(
+        ids.iter().all(|p| p[0] == 0),
+        "the floor won a tie with the back face drawn first"
+    );
     assert_clean(&gpu);
 }
 
@@ -205,7 +221,11 @@ fn median_raster(session: &mut Session, scene: &Scene, shots: &[Shot]) -> f64 {
         .map(|shot| {
             let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
             let hemicube = session.solver.hemicube_mut();
-            hemicube.render_culled(shot, &culling).unwrap().timing.raster_s
+            hemicube
+                .render_culled(shot, &culling)
+                .unwrap()
+                .timing
+                .raster_s
         })
         .collect();
     t.sort_by(f64::total_cmp);

@@ -458,6 +458,8 @@ mod tests {
         assert!(!false_alarm(
             "SPIR-V WARNING: Decoration not allowed on struct members: SpvDecorationRestrict"
         ));
-        assert!(!false_alarm("Validation Error: [ VUID-vkCmdDraw-None-02859 ]"));
+        assert!(!false_alarm(
+            "Validation Error: [ VUID-vkCmdDraw-None-02859 ]"
+        ));
     }
 }
