@@ -14,6 +14,9 @@ use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
 use miprad::session::Session;
 
+/// The seed of the random quads (heavy overdraw).
+const QUADS_SEED: u64 = 0x5EED_D3F7;
+
 /// A shipped scene as `solve` meshes it.
 fn shipped(name: &str) -> Scene {
     let path = format!("{}/scenes/{name}/{name}.obj", env!("CARGO_MANIFEST_DIR"));
@@ -139,7 +142,7 @@ fn scenes_built_in_code_render_the_same_bits_with_and_without_the_prepass() {
         &shots(&squares, 2, &[32, 256]),
     );
     // Quads crossing each other and each other's horizons, heavy overdraw.
-    let quads = random_quads(300, &mut xorshift(0x5EED_0F_D3F7));
+    let quads = random_quads(300, &mut xorshift(QUADS_SEED));
     assert_identical("random quads", &quads, &shots(&quads, 6, &[64, 256]));
 }
 
@@ -238,7 +241,7 @@ fn median_raster(session: &mut Session, scene: &Scene, shots: &[Shot]) -> f64 {
 #[ignore = "benchmark: ~1 min on lavapipe"]
 fn prepass_raster_time_against_one_pass_and_the_floor() {
     let gpu = gpu();
-    let quads = random_quads(3000, &mut xorshift(0x5EED_0F_D3F7));
+    let quads = random_quads(3000, &mut xorshift(QUADS_SEED));
     for (name, scene) in [
         ("random quads", quads),
         ("room", shipped("room")),
