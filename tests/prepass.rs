@@ -144,6 +144,28 @@ fn scenes_built_in_code_render_the_same_bits_with_and_without_the_prepass() {
     // Quads crossing each other and each other's horizons, heavy overdraw.
     let quads = random_quads(300, &mut xorshift(QUADS_SEED));
     assert_identical("random quads", &quads, &shots(&quads, 6, &[64, 256]));
+    let stacked = stacked_floors(4);
+    assert_identical("stacked floors", &stacked, &shots(&stacked, 2, &[64, 256]));
+}
+
+/// A unit lamp at z = 1 facing down over `layers` wide floors stacked below it, the nearest
+/// drawn last: one pass shades every layer of nearly every pixel, a pre-pass only the top one.
+fn stacked_floors(layers: usize) -> Scene {
+    let lamp = [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]];
+    let mut polygons = vec![quad(lamp, 0.0, 1.0, 0)];
+    let mut names = vec!["lamp".to_string()];
+    for k in 0..layers {
+        let z = 0.5 * (k + 1) as f64 / (layers + 1) as f64;
+        let c = [
+            [-20., -20., z],
+            [21., -20., z],
+            [21., 21., z],
+            [-20., 21., z],
+        ];
+        polygons.push(quad(c, 0.5, 0.0, k + 1));
+        names.push(format!("floor {k}"));
+    }
+    Scene::from_polygons("stacked floors", polygons, names)
 }
 
 /// A unit lamp at z = 1 facing down over two unit quads at z = 0, `first` drawn first.
@@ -215,57 +237,67 @@ fn the_floor_shader_draws_no_prepass() {
     assert_clean(&gpu);
 }
 
-/// Median per-shot raster time (the GPU timestamps around the whole render pass) of `shots`
-/// culled as the solver draws them, after one discarded warm-up render.
-fn median_raster(session: &mut Session, scene: &Scene, shots: &[Shot]) -> f64 {
-    session.warm_up().unwrap();
-    let mut t: Vec<f64> = shots
-        .iter()
-        .map(|shot| {
-            let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
-            let hemicube = session.solver.hemicube_mut();
-            hemicube
-                .render_culled(shot, &culling)
-                .unwrap()
-                .timing
-                .raster_s
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
+/// The raster time (the GPU timestamps around the whole render pass) of `shot` culled as the
+/// solver draws it.
+fn raster_s(session: &mut Session, scene: &Scene, shot: &Shot) -> f64 {
+    let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
+    let hemicube = session.solver.hemicube_mut();
+    hemicube
+        .render_culled(shot, &culling)
+        .unwrap()
+        .timing
+        .raster_s
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 // Timings only printed (the machine is shared and noisy): the pre-pass, one pass and the
-// floor shader on the same shots, interleaved per scene. Random quads overdraw heavily.
+// floor shader on the same shots, each shot rendered by the three in a row so that load from
+// elsewhere hits them alike. Random quads overdraw heavily, 16 stacked floors (drawn far to
+// near) 16-fold.
 #[test]
 #[ignore = "benchmark: ~1 min on lavapipe"]
 fn prepass_raster_time_against_one_pass_and_the_floor() {
     let gpu = gpu();
     let quads = random_quads(3000, &mut xorshift(QUADS_SEED));
-    for (name, scene) in [
-        ("random quads", quads),
-        ("room", shipped("room")),
-        ("hall", shipped("hall")),
+    // The stacked floors from the lamp only (its root and a sub-node, five times each): a
+    // floor's shot sees only the next one up.
+    for (name, scene, others, repeat) in [
+        ("random quads", quads, 20, 1),
+        ("16 stacked floors", stacked_floors(16), 0, 5),
+        ("room", shipped("room"), 20, 1),
+        ("hall", shipped("hall"), 20, 1),
     ] {
-        let shots = shots(&scene, 20, &[256]);
+        let once = shots(&scene, others, &[256]);
+        let shots: Vec<Shot> = (0..repeat).flat_map(|_| once.iter().cloned()).collect();
         let mut s = SolveSettings::for_scene(&scene);
         let mut with = Session::new(&gpu, &scene, &s).unwrap();
         s.depth_prepass = false;
         let mut without = Session::new(&gpu, &scene, &s).unwrap();
         s.floor_shader = true;
         let mut floor = Session::new(&gpu, &scene, &s).unwrap();
-        let new = median_raster(&mut with, &scene, &shots);
-        let old = median_raster(&mut without, &scene, &shots);
-        let floor = median_raster(&mut floor, &scene, &shots);
+        for session in [&mut with, &mut without, &mut floor] {
+            session.warm_up().unwrap();
+        }
+        let (mut new, mut old, mut base) = (Vec::new(), Vec::new(), Vec::new());
+        for shot in &shots {
+            new.push(raster_s(&mut with, &scene, shot));
+            old.push(raster_s(&mut without, &scene, shot));
+            base.push(raster_s(&mut floor, &scene, shot));
+        }
+        let ratio = |a: &[f64], b: &[f64]| median(a.iter().zip(b).map(|(x, y)| x / y).collect());
         eprintln!(
-            "{name}: median raster at R 256 over {} shots: pre-pass {:.2} ms, one pass {:.2} ms, floor {:.2} ms; one pass / pre-pass {:.2}, pre-pass / floor {:.2}, one pass / floor {:.2}",
+            "{name}: median raster at R 256 over {} shots: pre-pass {:.2} ms, one pass {:.2} ms, floor {:.2} ms; median per-shot ratio one pass / pre-pass {:.2}, pre-pass / floor {:.2}, one pass / floor {:.2}",
             shots.len(),
-            new * 1e3,
-            old * 1e3,
-            floor * 1e3,
-            old / new,
-            new / floor,
-            old / floor
+            median(new.clone()) * 1e3,
+            median(old.clone()) * 1e3,
+            median(base.clone()) * 1e3,
+            ratio(&old, &new),
+            ratio(&new, &base),
+            ratio(&old, &base)
         );
     }
     assert_clean(&gpu);
