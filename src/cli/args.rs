@@ -124,6 +124,9 @@ pub(crate) struct SolveArgs {
     /// Timing floor: the same pass with a trivial ID-only fragment shader (results meaningless).
     #[arg(long)]
     pub floor_shader: bool,
+    /// Shade every rasterised fragment in one pass instead of a depth pre-pass then the visible ones (same pixels; for comparison).
+    #[arg(long)]
+    pub no_depth_prepass: bool,
     /// Write the JSON report here.
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
@@ -141,6 +144,7 @@ impl SolveArgs {
         s.tolerance = self.tolerance;
         s.floor_shader = self.floor_shader;
         s.closure = !self.no_closure;
+        s.depth_prepass = !self.no_depth_prepass;
         let accel = [
             self.accel.map(|a| match a {
                 AccelArg::Auto => Acceleration::Auto,

@@ -32,6 +32,9 @@ pub struct SolveSettings {
     pub tolerance: Option<f64>,
     /// Timing floor: render with a trivial ID-only fragment shader (results meaningless).
     pub floor_shader: bool,
+    /// Shade only visible hemicube pixels: a depth-only pre-pass, then the analytic shader at
+    /// depth EQUAL (the same pixels as one pass, bit for bit).
+    pub depth_prepass: bool,
     /// How shots are accelerated ([`Acceleration`]).
     pub accel: Acceleration,
     /// Energy closure: scale each shot's form factors so that its receivers get the larger of
@@ -110,6 +113,7 @@ impl SolveSettings {
             until: None,
             tolerance: None,
             floor_shader: false,
+            depth_prepass: true,
             accel: Acceleration::Auto,
             closure: true,
         }
