@@ -51,6 +51,13 @@ pub enum Error {
     /// A device limit the run would exceed.
     #[error("device limit: {0}")]
     DeviceLimit(String),
+    /// A solution file (`.mrad`) that cannot be used: not a solution, another format version,
+    /// truncated, corrupt, or made for another scene; `problem` says which and what differs.
+    #[error("solution {}: {problem}", path.display())]
+    Solution {
+        path: PathBuf,
+        problem: crate::solution::SolutionError,
+    },
     /// Output could not be produced (bad path, unknown format).
     #[error("output {}: {msg}", path.display())]
     Output { path: PathBuf, msg: String },

@@ -9,15 +9,19 @@
 //!   no Vulkan type; it talks to the GPU through the [`radiosity::Hemicube`] trait.
 //! - [`vk`]: everything `ash`: context, memory, the ID texture, the hemicube pass, timers.
 //! - [`mod@reference`]: an independent CPU solver in `f64` used to measure error.
+//! - [`solution`]: saved solves (`.mrad` files) to resume, render, view and export.
+//! - [`export`]: the solved mesh as glTF 2.0 binary with per-vertex radiance.
 
 pub mod atlas;
 pub mod bench;
 pub mod error;
+pub mod export;
 pub mod output;
 pub mod radiosity;
 pub mod reference;
 pub mod render;
 pub mod session;
+pub mod solution;
 pub mod scene;
 pub mod vk;
 

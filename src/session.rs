@@ -11,6 +11,7 @@ use crate::radiosity::node::NodeId;
 use crate::radiosity::report::Report;
 use crate::radiosity::solver::{ShotRecord, SolveSettings, Solver};
 use crate::scene::Scene;
+use crate::solution::{Solution, SolutionError};
 use crate::vk::hemicube::{HemicubeDesc, VkHemicube};
 use crate::vk::{Gpu, GpuDesc};
 
@@ -132,6 +133,19 @@ impl<'s> Session<'s> {
     /// [`check_validation`] on this session's device.
     pub fn check_validation(&self) -> Result<()> {
         check_validation(&self.gpu)
+    }
+
+    /// The solve's state as a saved [`Solution`] (before [`Session::finish`]'s push-pull, so a
+    /// resume continues it exactly).
+    pub fn solution(&self) -> Solution {
+        Solution::capture(&self.solver)
+    }
+
+    /// Continues the saved solve `solution` in this session, fresh from [`Session::new`] over
+    /// the scene cut with the solution's settings: checks the scene's fingerprint and restores
+    /// the hierarchy's and the solver's state.
+    pub fn restore(&mut self, solution: &Solution) -> std::result::Result<(), SolutionError> {
+        solution.restore_into(&mut self.solver)
     }
 
     /// Push-pulls every polygon, checks validation, and returns the report and hierarchy.

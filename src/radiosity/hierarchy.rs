@@ -756,6 +756,73 @@ impl Hierarchy {
     }
 }
 
+/// Saving and restoring the state a solve leaves in the hierarchies ([`crate::solution`]).
+impl Hierarchy {
+    /// Everything a later [`Hierarchy::restore_state`] needs to continue exactly where this
+    /// hierarchy stands: per node `B`, `dB` and pending `dI`, per polygon its unshot power,
+    /// dirty flag and unpushed levels, the reflected total and the counters. Areas and the
+    /// emitted power are not included: they follow from the scene.
+    pub fn export_state(&self) -> crate::solution::HierarchyState {
+        crate::solution::HierarchyState {
+            depth: self.depth.clone(),
+            b: self.b.clone(),
+            db: self.db.clone(),
+            di: self.di.clone(),
+            unshot_power: self.unshot_power.clone(),
+            dirty: self.dirty.clone(),
+            unpushed_levels: self.unpushed_levels.clone(),
+            reflected: self.reflected,
+            stats: self.stats,
+            push_pull_s: self.push_pull_s,
+        }
+    }
+
+    /// Replaces this hierarchy's state by `state` (from [`Hierarchy::export_state`] of a
+    /// hierarchy of the same scene and settings). [`Error::Mismatch`] names the first polygon
+    /// whose depth differs, or the array whose length does, and leaves `self` unchanged.
+    pub fn restore_state(&mut self, state: crate::solution::HierarchyState) -> Result<()> {
+        if state.depth.len() != self.depth.len() {
+            return Err(Error::Mismatch(format!(
+                "{} polygons in the saved hierarchy, {} here",
+                state.depth.len(),
+                self.depth.len()
+            )));
+        }
+        if let Some(p) = (0..self.depth.len()).find(|&p| state.depth[p] != self.depth[p]) {
+            return Err(Error::Mismatch(format!(
+                "polygon {p} has depth {} in the saved hierarchy, {} here",
+                state.depth[p], self.depth[p]
+            )));
+        }
+        let nodes = self.area.len();
+        let count = self.depth.len();
+        for (what, len, want) in [
+            ("B", state.b.len(), nodes),
+            ("dB", state.db.len(), nodes),
+            ("dI", state.di.len(), nodes),
+            ("unshot power", state.unshot_power.len(), count),
+            ("dirty flags", state.dirty.len(), count),
+            ("unpushed levels", state.unpushed_levels.len(), count),
+        ] {
+            if len != want {
+                return Err(Error::Mismatch(format!(
+                    "the saved {what} has {len} entries, the hierarchy {want}"
+                )));
+            }
+        }
+        self.b = state.b;
+        self.db = state.db;
+        self.di = state.di;
+        self.unshot_power = state.unshot_power;
+        self.dirty = state.dirty;
+        self.unpushed_levels = state.unpushed_levels;
+        self.reflected = state.reflected;
+        self.stats = state.stats;
+        self.push_pull_s = state.push_pull_s;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

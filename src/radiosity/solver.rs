@@ -505,3 +505,64 @@ fn vertex_count(scene: &Scene, p: usize) -> u64 {
 #[cfg(test)]
 #[path = "solver_tests.rs"]
 mod tests;
+
+/// Saving and resuming a solve ([`crate::solution`]).
+impl<H: Hemicube> Solver<'_, H> {
+    /// The solver's own state that a resumed solve needs to continue exactly: the reference
+    /// power that picks each shot's resolution, the relaxation's sent and returned sums, the
+    /// shot history (its length is the shot count the stop rule counts), the stage times and
+    /// the left-out counters. The hierarchy's state is [`Hierarchy::export_state`].
+    pub fn export_state(&self) -> crate::solution::SolverState {
+        crate::solution::SolverState {
+            reference_power: self.reference_power,
+            sent_returned: self.sent_returned,
+            times: self.times,
+            left_out: self.left_out,
+            history: self.history.clone(),
+        }
+    }
+
+    /// Restores `state` (from [`Solver::export_state`] of a solve of the same scene and
+    /// settings) into this solver, which must not have shot yet; restore the hierarchy with
+    /// [`Hierarchy::restore_state`]. [`Error::Mismatch`] when the solver has shot or a recorded
+    /// shot names a polygon the scene lacks; `self` is then unchanged.
+    pub fn restore_state(&mut self, state: crate::solution::SolverState) -> Result<()> {
+        if !self.history.is_empty() {
+            return Err(Error::Mismatch(format!(
+                "cannot restore a saved solve into a solver that has shot {} times",
+                self.history.len()
+            )));
+        }
+        let count = self.scene.polygons.len();
+        if let Some(r) = state.history.iter().find(|r| r.polygon >= count) {
+            return Err(Error::Mismatch(format!(
+                "saved shot {} names polygon {}, the scene has {count}",
+                r.index, r.polygon
+            )));
+        }
+        self.reference_power = state.reference_power;
+        self.sent_returned = state.sent_returned;
+        self.times = state.times;
+        self.left_out = state.left_out;
+        self.history = state.history;
+        Ok(())
+    }
+
+    /// Which stop condition holds now: [`StopReason::Converged`] when the unshot fraction is at
+    /// most the target, else [`StopReason::ShotLimit`] when the shot limit is reached, else
+    /// [`StopReason::Unfinished`] (the run ended early, or nothing was left to shoot).
+    ///
+    /// [`StopReason::Converged`]: crate::solution::StopReason::Converged
+    /// [`StopReason::ShotLimit`]: crate::solution::StopReason::ShotLimit
+    /// [`StopReason::Unfinished`]: crate::solution::StopReason::Unfinished
+    pub fn stop_reason(&self) -> crate::solution::StopReason {
+        use crate::solution::StopReason;
+        if self.unshot_fraction() <= self.settings.until() {
+            StopReason::Converged
+        } else if self.history.len() >= self.settings.shot_limit() {
+            StopReason::ShotLimit
+        } else {
+            StopReason::Unfinished
+        }
+    }
+}
