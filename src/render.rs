@@ -281,6 +281,20 @@ impl Renderer {
         self.settings.ambient = ambient;
     }
 
+    /// Renders the image from the atlas as last uploaded (by [`Renderer::new`] or
+    /// [`Renderer::render`]): more views of a hierarchy that has not changed since, without
+    /// filling and uploading the atlas again.
+    pub fn render_uploaded(&mut self) -> Result<Image> {
+        let pixels = self
+            .view
+            .render(self.view_proj.as_mat4(), self.settings.show_patches)?;
+        Ok(Image {
+            width: self.settings.width,
+            height: self.settings.height,
+            radiance: pixels.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+        })
+    }
+
     /// Uploads the hierarchy's radiosity and renders the image.
     pub fn render(&mut self, scene: &Scene, hierarchy: &Hierarchy) -> Result<Image> {
         self.atlas
@@ -304,14 +318,8 @@ pub fn render_image(
     hierarchy: &Hierarchy,
     s: &RenderSettings,
 ) -> Result<Image> {
-    let mut r = Renderer::new(gpu, scene, hierarchy, s)?;
     // The atlas was filled by `new`; render without filling it twice.
-    let pixels = r.view.render(r.view_proj.as_mat4(), s.show_patches)?;
-    Ok(Image {
-        width: s.width,
-        height: s.height,
-        radiance: pixels.iter().map(|p| [p[0], p[1], p[2]]).collect(),
-    })
+    Renderer::new(gpu, scene, hierarchy, s)?.render_uploaded()
 }
 
 /// The output formats, by extension.

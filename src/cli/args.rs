@@ -221,7 +221,7 @@ impl ImageArgs {
     }
 }
 
-fn parse_camera(s: &str) -> std::result::Result<Camera, String> {
+pub(crate) fn parse_camera(s: &str) -> std::result::Result<Camera, String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|t| t.trim().parse::<f64>().map_err(|e| format!("{t:?}: {e}")))

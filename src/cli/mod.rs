@@ -1,10 +1,11 @@
-//! The command line: `miprad solve | render | view | bench | info | devices`, one file per
+//! The command line: `miprad solve | render | view | export | bench | info | devices`, one file per
 //! subcommand, the options they share in [`args`]. The parser owns the flag names; the library
 //! owns the defaults and returns typed setting errors, which [`flag`] names by their flag.
 //! Every failure ends as one `error: ...` line on stderr and exit code 1.
 
 mod args;
 mod bench;
+mod export;
 mod info;
 mod render;
 mod solve;
@@ -29,17 +30,23 @@ pub(crate) struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Solve a scene and print the timing table; optionally write a JSON report.
+    /// Solve a scene and print the timing table; optionally write a JSON report and save the
+    /// solution, or resume a saved one.
     Solve {
         /// The scene (.obj with its .mtl; an optional STEM.camera beside it).
         scene: PathBuf,
         #[command(flatten)]
         solve: args::SolveArgs,
+        #[command(flatten)]
+        saved: solve::SolutionArgs,
     },
-    /// Solve, then render a camera view to EXR (linear radiance) or PNG (sRGB).
+    /// Solve (or load a saved solution), then render camera views to EXR (linear radiance) or
+    /// PNG (sRGB).
     Render(render::RenderArgs),
-    /// A window showing the solution update shot by shot.
+    /// A window showing the solution update shot by shot (or a saved solution).
     View(view::ViewArgs),
+    /// Write a saved solution's mesh as glTF 2.0 binary with per-vertex radiance.
+    Export(export::ExportArgs),
     /// Sweep the variants and settings, recording error against run time.
     Bench(bench::BenchArgs),
     /// Load a scene, validate it, and print what was found and which device would be used.
@@ -91,10 +98,15 @@ fn describe(cause: &(dyn std::error::Error + 'static)) -> String {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Solve { scene, solve } => solve::solve(&scene, &solve),
+        Command::Solve {
+            scene,
+            solve,
+            saved,
+        } => solve::solve(&scene, &solve, &saved),
         Command::Info { scene, device } => info::info(&scene, &device),
         Command::Render(a) => render::render(&a),
         Command::View(a) => view::view(&a),
+        Command::Export(a) => export::export(&a),
         Command::Bench(a) => bench::bench(&a),
         Command::Devices => {
             for d in miprad::vk::context::list_devices()? {

@@ -1,10 +1,13 @@
-//! `miprad view`: the solution in a window, updated after every shot, with an orbit camera.
+//! `miprad view`: the solution in a window, updated after every shot, with an orbit camera;
+//! or a saved solution (`--solution`), shown without solving.
 
 use super::args::{ImageArgs, SolveArgs};
+use super::solve::{load_solution, SolutionArgs, NOT_WITH_SOLUTION, SHAPING};
 use anyhow::{anyhow, bail, Result};
 use clap::Args;
 use glam::{DQuat, DVec3};
 use miprad::output::check_writable;
+use miprad::radiosity::hierarchy::Hierarchy;
 use miprad::render::{ambient_term, check_output_path, tone_map, write_image, RenderSettings, Renderer};
 use miprad::scene::{Camera, Scene};
 use miprad::session::Session;
@@ -26,7 +29,14 @@ pub(crate) struct ViewArgs {
     #[command(flatten)]
     pub solve: SolveArgs,
     #[command(flatten)]
+    pub saved: SolutionArgs,
+    #[command(flatten)]
     pub image: ImageArgs,
+    /// Show this saved solution (from `solve --save`) instead of solving; the options that
+    /// shape or stop a solve do not apply.
+    #[arg(long, value_name = "SOLUTION.mrad", conflicts_with_all = SHAPING,
+          conflicts_with_all = NOT_WITH_SOLUTION)]
+    pub solution: Option<PathBuf>,
     /// Exit once the image after N shots is on screen (or the solve stopped before N shots),
     /// after writing --screenshot. For tests and scripts.
     #[arg(long)]
@@ -43,7 +53,8 @@ pub(crate) struct ViewArgs {
 /// into the swapchain ([`miprad::vk::window::Presenter`]). So the window after N shots shows
 /// the bytes `render --shots N` writes. The solve stops at its stop condition; the window stays
 /// open (orbit with the left mouse button, zoom with the wheel, Escape or Q closes) unless
-/// `--exit-after-shots` ends it.
+/// `--exit-after-shots` ends it. With `--solution` the saved solution is shown as it is, as
+/// `render --solution` draws it.
 pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     if let Some(p) = &args.screenshot {
         check_output_path(p)?;
@@ -70,7 +81,11 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
             args.image.height
         );
     }
-    let (scene, settings) = args.solve.load(&args.scene)?;
+    // A saved solution, or the scene to solve (resumed or not).
+    let loaded = match &args.solution {
+        Some(path) => Loaded::Saved(load_solution(path, &args.scene)?),
+        None => Loaded::Solve(args.saved.prepare(&args.solve, &args.scene)?),
+    };
 
     // The display comes first: the Vulkan instance needs its surface extensions.
     let hint = "start an X server (for example `Xvfb :99 &`) and set DISPLAY=:99";
@@ -94,8 +109,22 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     let extensions = miprad::vk::window::required_extensions(display)?;
     let gpu = GpuShared::with_extensions(&args.solve.device.desc(), &extensions)?;
 
-    let session = Session::new(&gpu, &scene, &settings)?;
-    let renderer = Renderer::new(&gpu, &scene, &session.solver.hierarchy, &args.image.render_settings())?;
+    let (scene, source) = match &loaded {
+        Loaded::Saved((scene, hierarchy, solution)) => (
+            scene,
+            Source::Saved {
+                hierarchy,
+                shots: solution.shots(),
+                unshot: solution.unshot_fraction,
+            },
+        ),
+        Loaded::Solve(prepared) => (
+            &prepared.scene,
+            Source::Solving(args.saved.start(&gpu, prepared)?),
+        ),
+    };
+    let solving = matches!(source, Source::Solving(_));
+    let renderer = Renderer::new(&gpu, scene, source.hierarchy(), &args.image.render_settings())?;
     let (lo, hi) = scene.bounds();
     let pivot = if lo.is_finite() && hi.is_finite() {
         0.5 * (lo + hi)
@@ -105,13 +134,13 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
 
     let mut app = ViewApp {
         args,
-        scene: &scene,
+        scene,
         gpu: gpu.clone(),
         orbit: Orbit::new(*renderer.camera(), pivot),
         renderer: Some(((args.image.width, args.image.height), renderer)),
-        session,
+        source,
         shown: None,
-        solving: true,
+        solving,
         dirty: true,
         cursor: None,
         dragging: false,
@@ -127,18 +156,59 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     if let Some(e) = app.error.take() {
         return Err(e);
     }
-    app.session.check_validation()?;
-    let solver = &app.session.solver;
+    miprad::session::check_validation(&gpu)?;
     println!(
         "{} shots, unshot fraction {:.5}",
-        solver.history.len(),
-        solver.unshot_fraction()
+        app.source.shots(),
+        app.source.unshot_fraction()
     );
-    if let Some(path) = &args.solve.report {
-        app.session.report().write(path)?;
-        println!("report written to {}", path.display());
+    if let Source::Solving(session) = &app.source {
+        if let Some(path) = &args.solve.report {
+            session.report().write(path)?;
+            println!("report written to {}", path.display());
+        }
+        args.saved.save(args.saved.capture(session))?;
     }
     Ok(())
+}
+
+/// What `view` loaded: a saved solution, or a scene to solve.
+enum Loaded {
+    Saved((Scene, Hierarchy, miprad::solution::Solution)),
+    Solve(super::solve::Prepared),
+}
+
+/// What the window shows: a solve in progress, or a saved solution.
+enum Source<'s> {
+    Solving(Session<'s>),
+    Saved {
+        hierarchy: &'s Hierarchy,
+        shots: usize,
+        unshot: f64,
+    },
+}
+
+impl Source<'_> {
+    fn hierarchy(&self) -> &Hierarchy {
+        match self {
+            Source::Solving(s) => &s.solver.hierarchy,
+            Source::Saved { hierarchy, .. } => hierarchy,
+        }
+    }
+
+    fn shots(&self) -> usize {
+        match self {
+            Source::Solving(s) => s.solver.history.len(),
+            Source::Saved { shots, .. } => *shots,
+        }
+    }
+
+    fn unshot_fraction(&self) -> f64 {
+        match self {
+            Source::Solving(s) => s.solver.unshot_fraction(),
+            Source::Saved { unshot, .. } => *unshot,
+        }
+    }
 }
 
 /// Radians of orbit per pixel of mouse drag.
@@ -222,7 +292,7 @@ struct ViewApp<'s> {
     args: &'s ViewArgs,
     scene: &'s Scene,
     gpu: miprad::vk::Gpu,
-    session: Session<'s>,
+    source: Source<'s>,
     orbit: Orbit,
     /// The renderer and the image size it was built for (rebuilt when the window resizes).
     renderer: Option<((u32, u32), Renderer)>,
@@ -244,8 +314,8 @@ impl ViewApp<'_> {
     fn title(&self) -> String {
         format!(
             "miprad \u{2014} shot {}, unshot {:.4}{}",
-            self.session.solver.history.len(),
-            self.session.solver.unshot_fraction(),
+            self.source.shots(),
+            self.source.unshot_fraction(),
             if self.solving { "" } else { " (done)" }
         )
     }
@@ -277,7 +347,7 @@ impl ViewApp<'_> {
                 show_patches: self.args.image.show_patches,
                 ambient: None,
             };
-            let r = Renderer::new(&self.gpu, self.scene, &self.session.solver.hierarchy, &rs)?;
+            let r = Renderer::new(&self.gpu, self.scene, self.source.hierarchy(), &rs)?;
             self.renderer = Some(((w, h), r));
         }
         let Some((_, renderer)) = self.renderer.as_mut() else {
@@ -288,9 +358,9 @@ impl ViewApp<'_> {
             .args
             .image
             .ambient
-            .then(|| ambient_term(self.scene, &self.session.solver.hierarchy));
+            .then(|| ambient_term(self.scene, self.source.hierarchy()));
         renderer.set_ambient(ambient);
-        let img = renderer.render(self.scene, &self.session.solver.hierarchy)?;
+        let img = renderer.render(self.scene, self.source.hierarchy())?;
         let ev = self.args.image.exposure;
         let rgba: Vec<u8> = img
             .radiance
@@ -307,7 +377,7 @@ impl ViewApp<'_> {
         match shown.presenter.present(&rgba, img.width, img.height)? {
             Presented::Shown => {
                 self.dirty = false;
-                self.on_screen = Some((self.session.solver.history.len(), img));
+                self.on_screen = Some((self.source.shots(), img));
             }
             // Out of date: the swapchain was rebuilt; the next iteration renders again.
             Presented::Skipped => {}
@@ -319,15 +389,15 @@ impl ViewApp<'_> {
     /// One turn of the loop: a shot while solving, a frame when the image is stale, then the
     /// screenshot and exit checks. Returns true to exit.
     fn turn(&mut self) -> Result<bool> {
-        let shots = self.session.solver.history.len();
+        let shots = self.source.shots();
         let limit = self.args.exit_after_shots;
-        if self.solving && !self.dirty {
-            if self.session.solver.done() {
+        if let (true, false, Source::Solving(session)) = (self.solving, self.dirty, &mut self.source) {
+            if session.solver.done() {
                 self.solving = false;
                 self.dirty = true;
             } else if limit.map(|k| shots < k).unwrap_or(true) {
-                match self.session.solver.step()? {
-                    Some(_) => self.session.solver.finish(),
+                match session.solver.step()? {
+                    Some(_) => session.solver.finish(),
                     None => self.solving = false,
                 }
                 self.dirty = true;
@@ -336,7 +406,7 @@ impl ViewApp<'_> {
         if self.dirty {
             self.frame()?;
         }
-        let shots = self.session.solver.history.len();
+        let shots = self.source.shots();
         let current = !self.dirty && self.on_screen.as_ref().map(|(n, _)| *n) == Some(shots);
         let reached = match limit {
             Some(k) => shots >= k || !self.solving,

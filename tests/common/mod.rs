@@ -1,11 +1,13 @@
 //! Helpers shared by the integration tests: small scenes built in code and a validated device
 //! (here), solving and shooting for the stability tests (`solving`), temporary directories and
-//! the shipped scene's path (`paths`), and the `miprad` binary as a user runs it (`binary`).
+//! the shipped scene's path (`paths`), the `miprad` binary as a user runs it (`binary`), and
+//! the renderer's reconstruction on the CPU (`reconstruct`).
 //! Each test file uses a part of them.
 #![allow(dead_code)]
 
 mod binary;
 mod paths;
+mod reconstruct;
 mod solving;
 
 // Not every test file uses every part.
@@ -13,6 +15,8 @@ mod solving;
 pub use binary::*;
 #[allow(unused_imports)]
 pub use paths::*;
+#[allow(unused_imports)]
+pub use reconstruct::*;
 #[allow(unused_imports)]
 pub use solving::*;
 
