@@ -1,7 +1,7 @@
 //! `miprad view` under Xvfb: the window after 8 shots against `render` of the same state, the
 //! real X window (captured with `xwd`) against the viewer's screenshot, and, where `xdotool`
 //! is installed, a resize and an orbit drag followed by a clean exit with the validation layer
-//! on. Skips with a note where `Xvfb` is not installed; the no-display error needs nothing.
+//! on. `view --solution` of a saved solve against `render --solution` of it. Skips with a note where `Xvfb` is not installed; the no-display error needs nothing.
 //!
 //! Tolerances. View and render run the same solve (same shots, same device, deterministic)
 //! and the same `Renderer` and tone map on the same camera, so their PNGs are expected to be
@@ -29,16 +29,23 @@ fn installed(tool: &str) -> bool {
         .unwrap_or(false)
 }
 
-/// An Xvfb server this test started; killed (by its own handle) when dropped.
+/// An Xvfb server this test started; killed (by its own handle) when dropped. One at a time
+/// in this process: two tests choosing a display number at once could both take the same one,
+/// and the one whose server lost would use the other's until it goes away.
 struct Xvfb {
     child: Child,
     display: String,
+    _one_at_a_time: std::sync::MutexGuard<'static, ()>,
 }
+
+static XVFB: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl Xvfb {
     /// Starts `Xvfb :n -screen 0 800x600x24` on the first free display number from a
     /// per-process start, and waits for its socket.
     fn start() -> Xvfb {
+        // A test that failed while holding the lock poisons it; the lock itself is still good.
+        let guard = XVFB.lock().unwrap_or_else(|e| e.into_inner());
         let first = 100 + std::process::id() % 400;
         for n in first..first + 50 {
             let socket = format!("/tmp/.X11-unix/X{n}");
@@ -64,6 +71,7 @@ impl Xvfb {
                     return Xvfb {
                         child,
                         display: format!(":{n}"),
+                        _one_at_a_time: guard,
                     };
                 }
                 // Exited: the display was taken after all; try the next number.
@@ -179,6 +187,41 @@ fn view_without_a_display_is_one_error_line() {
         assert!(errors[0].contains("DISPLAY"), "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+/// `view --solution` shows a saved solution without solving: its screenshot is what `render
+/// --solution` writes of it (same renderer, camera and tone map; one level allowed, as above).
+#[test]
+fn view_of_a_saved_solution_matches_render_of_it() {
+    if !installed("Xvfb") {
+        println!("note: Xvfb is not installed (apt-get install xvfb); skipping the viewer check");
+        return;
+    }
+    let x = Xvfb::start();
+    let dir = temp_dir("saved");
+    let solution = dir.join("cornell.mrad").to_string_lossy().into_owned();
+    let scene = cornell();
+    let (code, out, err) = miprad([
+        "solve", &scene, "--shots", "8", "--hemicube", "64", "--save", &solution,
+    ]);
+    assert_eq!(code, 0, "solve failed:\n{out}\n{err}");
+    let shot = dir.join("view.png").to_string_lossy().into_owned();
+    let rendered = dir.join("render.png").to_string_lossy().into_owned();
+    let size = ["--width", "128", "--height", "128", "--validate"];
+    let mut args = vec!["view", &scene, "--solution", &solution, "--exit-after-shots", "0"];
+    args.extend(["--screenshot", &shot]);
+    args.extend(size);
+    let (code, out, err) = Miprad::new().args(&args).display(Some(&x.display)).output();
+    assert_eq!(code, 0, "view failed:\n{out}\n{err}");
+    assert!(out.contains("screenshot after 8 shots") && out.contains("8 shots, unshot"), "{out}");
+    let mut args = vec!["render", &scene, "--solution", &solution, "-o", &rendered];
+    args.extend(size);
+    let (code, out, err) = miprad(&args);
+    assert_eq!(code, 0, "render failed:\n{out}\n{err}");
+    let (view_img, render_img) = (read_png(Path::new(&shot)), read_png(Path::new(&rendered)));
+    assert_eq!((view_img.width, view_img.height), (128, 128));
+    let (max, differing) = compare(&view_img, &render_img);
+    assert!(max <= 1, "view and render of a solution differ by up to {max} levels ({differing} channels)");
 }
 
 #[test]
