@@ -1,7 +1,8 @@
 //! `miprad view` under Xvfb: the window after 8 shots against `render` of the same state, the
 //! real X window (captured with `xwd`) against the viewer's screenshot, and, where `xdotool`
 //! is installed, a resize and an orbit drag followed by a clean exit with the validation layer
-//! on. `view --solution` of a saved solve against `render --solution` of it. Skips with a note where `Xvfb` is not installed; the no-display error needs nothing.
+//! on; and `view --solution` of a saved solve against `render --solution` of it. Skips with a
+//! note where `Xvfb` is not installed; the no-display error needs nothing.
 //!
 //! Tolerances. View and render run the same solve (same shots, same device, deterministic)
 //! and the same `Renderer` and tone map on the same camera, so their PNGs are expected to be
