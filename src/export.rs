@@ -214,9 +214,13 @@ fn vec3_accessor(
     data: &[[f32; 3]],
     bounds: bool,
 ) -> json::Index<json::Accessor> {
-    let view = push_view(root, bin, data, json::buffer::Target::ArrayBuffer, |v, b| {
-        v.iter().for_each(|x| b.extend_from_slice(&x.to_le_bytes()))
-    });
+    let view = push_view(
+        root,
+        bin,
+        data,
+        json::buffer::Target::ArrayBuffer,
+        |v, b| v.iter().for_each(|x| b.extend_from_slice(&x.to_le_bytes())),
+    );
     let (min, max) = if bounds {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
@@ -250,7 +254,11 @@ fn vec3_accessor(
 
 /// The scene's solved mesh as a `.glb` file's bytes (see the module doc), and what it holds.
 /// `hierarchy` must be pushed ([`Hierarchy::push_pull_all`]).
-pub fn glb(scene: &Scene, hierarchy: &Hierarchy, exposure_ev: f64) -> Result<(Vec<u8>, ExportStats)> {
+pub fn glb(
+    scene: &Scene,
+    hierarchy: &Hierarchy,
+    exposure_ev: f64,
+) -> Result<(Vec<u8>, ExportStats)> {
     if hierarchy.polygon_count() != scene.polygons.len() {
         return Err(Error::Mismatch(format!(
             "the hierarchy has {} polygons, the scene {}",
@@ -386,7 +394,8 @@ pub fn glb(scene: &Scene, hierarchy: &Hierarchy, exposure_ev: f64) -> Result<(Ve
         extras: Default::default(),
     });
     root.scene = Some(scene_index);
-    let text = json::serialize::to_vec(&root).map_err(|e| Error::Mismatch(format!("glTF JSON: {e}")))?;
+    let text =
+        json::serialize::to_vec(&root).map_err(|e| Error::Mismatch(format!("glTF JSON: {e}")))?;
     Ok((container(&text, &bin), stats))
 }
 
@@ -429,7 +438,12 @@ pub fn check_export_path(path: &Path) -> Result<()> {
 }
 
 /// Writes [`glb`] to `path` atomically.
-pub fn write_glb(path: &Path, scene: &Scene, hierarchy: &Hierarchy, exposure_ev: f64) -> Result<ExportStats> {
+pub fn write_glb(
+    path: &Path,
+    scene: &Scene,
+    hierarchy: &Hierarchy,
+    exposure_ev: f64,
+) -> Result<ExportStats> {
     let (bytes, stats) = glb(scene, hierarchy, exposure_ev)?;
     crate::output::write_atomic(path, &bytes)?;
     Ok(stats)
@@ -454,7 +468,12 @@ mod tests {
     #[test]
     fn meshes_are_the_rasterisers_triangles_with_exact_parameters() {
         let quad = Polygon::new(
-            &[v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(1.8, 1.5, 0.0), v(0.1, 1.6, 0.0)],
+            &[
+                v(0.0, 0.0, 0.0),
+                v(2.0, 0.0, 0.0),
+                v(1.8, 1.5, 0.0),
+                v(0.1, 1.6, 0.0),
+            ],
             [0.5; 3],
             [0.0; 3],
             0,
@@ -467,9 +486,17 @@ mod tests {
             quad.point(0.4, 1.0),
             quad.point(0.0, 0.1),
         ];
-        let tri = Polygon::new(&[v(0.0, 0.0, 1.0), v(1.0, 0.0, 1.0), v(0.2, 1.0, 1.0)], [0.5; 3], [0.0; 3], 0);
+        let tri = Polygon::new(
+            &[v(0.0, 0.0, 1.0), v(1.0, 0.0, 1.0), v(0.2, 1.0, 1.0)],
+            [0.5; 3],
+            [0.0; 3],
+            0,
+        );
         let mut stitched_tri = tri.clone();
-        stitched_tri.stitches = vec![0.5 * (tri.corners[1] + tri.corners[2]), 0.3 * tri.corners[2] + 0.7 * tri.corners[0]];
+        stitched_tri.stitches = vec![
+            0.5 * (tri.corners[1] + tri.corners[2]),
+            0.3 * tri.corners[2] + 0.7 * tri.corners[0],
+        ];
         for p in [&quad, &stitched, &tri, &stitched_tri] {
             let m = polygon_mesh(p);
             let drawn: Vec<[DVec3; 3]> = m
@@ -485,7 +512,10 @@ mod tests {
             }
         }
         assert_eq!(polygon_mesh(&stitched).vertices.len(), 1 + 4 + 5);
-        assert!(polygon_mesh(&tri).vertices.iter().any(|v| v.1 == Param::Apex));
+        assert!(polygon_mesh(&tri)
+            .vertices
+            .iter()
+            .any(|v| v.1 == Param::Apex));
     }
 
     /// A 4 x 4 tile with values that differ per texel: the reconstruction at texel centres is
@@ -494,7 +524,12 @@ mod tests {
     #[test]
     fn reconstruction_is_the_view_shaders() {
         let p = Polygon::new(
-            &[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(1.0, 1.0, 0.0), v(0.0, 1.0, 0.0)],
+            &[
+                v(0.0, 0.0, 0.0),
+                v(1.0, 0.0, 0.0),
+                v(1.0, 1.0, 0.0),
+                v(0.0, 1.0, 0.0),
+            ],
             [0.5; 3],
             [0.0; 3],
             0,
@@ -513,7 +548,11 @@ mod tests {
         let value = |i: u32, j: u32| f64::from(1 + i + 4 * j);
         for j in 0..4 {
             for i in 0..4 {
-                h.add_unpushed(0, NodeId::new(2, i, j), [value(i, j), 2.0 * value(i, j), 0.0]);
+                h.add_unpushed(
+                    0,
+                    NodeId::new(2, i, j),
+                    [value(i, j), 2.0 * value(i, j), 0.0],
+                );
             }
         }
         h.push_pull_all();
@@ -527,14 +566,20 @@ mod tests {
         let mean_top = (0..4).map(|i| value(i, 3)).sum::<f64>() / 4.0;
         assert_eq!(reconstruct(&h, 0, 2, Param::Apex)[0], mean_top);
         // A coarser level reads that level's pulled means.
-        assert_eq!(reconstruct(&h, 0, 0, Param::Uv(0.3, 0.3))[0], h.radiosity(0, NodeId::ROOT)[0]);
+        assert_eq!(
+            reconstruct(&h, 0, 0, Param::Uv(0.3, 0.3))[0],
+            h.radiosity(0, NodeId::ROOT)[0]
+        );
     }
 
     #[test]
     fn the_container_is_aligned_and_sized() {
         let out = container(b"{\"a\":1}", &[1, 2, 3, 4, 5]);
         assert_eq!(&out[..4], b"glTF");
-        assert_eq!(u32::from_le_bytes(out[8..12].try_into().unwrap()) as usize, out.len());
+        assert_eq!(
+            u32::from_le_bytes(out[8..12].try_into().unwrap()) as usize,
+            out.len()
+        );
         assert_eq!(out.len() % 4, 0);
         assert_eq!(u32::from_le_bytes(out[12..16].try_into().unwrap()), 8);
         assert_eq!(&out[16..20], b"JSON");

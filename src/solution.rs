@@ -57,7 +57,9 @@ pub const CHECKSUM_BYTES: usize = 8;
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SolutionError {
     /// The first eight bytes are not [`MAGIC`].
-    #[error("not a miprad solution file: it starts with {found:02x?}, a solution with {MAGIC:02x?}")]
+    #[error(
+        "not a miprad solution file: it starts with {found:02x?}, a solution with {MAGIC:02x?}"
+    )]
     Magic { found: Vec<u8> },
     /// Another format version.
     #[error("format version {found}; this build reads version {VERSION}")]
@@ -305,10 +307,9 @@ struct In<'a> {
 impl In<'_> {
     fn take<const N: usize>(&mut self) -> std::result::Result<[u8; N], SolutionError> {
         let end = self.pos + N;
-        let b = self
-            .bytes
-            .get(self.pos..end)
-            .ok_or_else(|| SolutionError::invalid(format!("read past the end at byte {}", self.pos)))?;
+        let b = self.bytes.get(self.pos..end).ok_or_else(|| {
+            SolutionError::invalid(format!("read past the end at byte {}", self.pos))
+        })?;
         self.pos = end;
         let mut out = [0; N];
         out.copy_from_slice(b);
@@ -400,7 +401,11 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         1 => Variant::Analytic,
         2 => Variant::Hybrid,
         3 => Variant::HybridClamp,
-        v => return Err(SolutionError::invalid(format!("form-factor variant code {v}"))),
+        v => {
+            return Err(SolutionError::invalid(format!(
+                "form-factor variant code {v}"
+            )))
+        }
     };
     let (max_res, min_res, lod_bias) = (r.u32()?, r.u32()?, r.f32()?);
     let acos = match r.u8()? {
@@ -448,7 +453,10 @@ fn sections(polygons: u64, nodes: u64, pending: u64, shots: u64) -> [(&'static s
 
 /// `Truncated` naming the section in which a file of `len` bytes ends, or `Ok` when it holds
 /// all of them.
-fn check_length(len: u64, sections: &[(&'static str, u64)]) -> std::result::Result<(), SolutionError> {
+fn check_length(
+    len: u64,
+    sections: &[(&'static str, u64)],
+) -> std::result::Result<(), SolutionError> {
     let needed: u64 = sections.iter().map(|s| s.1).sum();
     let mut end = 0u64;
     for &(section, size) in sections {
@@ -534,7 +542,14 @@ impl Solution {
         o.f64(h.push_pull_s);
         let t = &s.times;
         for v in [
-            t.total, t.raster, t.readback, t.wait, t.decode, t.update, t.push_pull, t.select,
+            t.total,
+            t.raster,
+            t.readback,
+            t.wait,
+            t.decode,
+            t.update,
+            t.push_pull,
+            t.select,
         ] {
             o.f64(v);
         }
@@ -579,7 +594,14 @@ impl Solution {
             o.f64(r.unshot_fraction);
             o.f64(r.time_s);
             let d = &r.decode;
-            for v in [d.pixels, d.nodes_seen, d.merged, d.fill_ins, d.partial, d.invalid] {
+            for v in [
+                d.pixels,
+                d.nodes_seen,
+                d.merged,
+                d.fill_ins,
+                d.partial,
+                d.invalid,
+            ] {
                 o.u64(v as u64);
             }
         }
@@ -863,7 +885,10 @@ impl Solution {
 
     /// Builds the hierarchies of `scene` (checked by [`Solution::check_scene`]) holding this
     /// solution's state, not yet pushed: call [`Hierarchy::push_pull_all`] before output.
-    pub fn restore_hierarchy(&self, scene: &Scene) -> std::result::Result<Hierarchy, SolutionError> {
+    pub fn restore_hierarchy(
+        &self,
+        scene: &Scene,
+    ) -> std::result::Result<Hierarchy, SolutionError> {
         self.check_scene(scene)?;
         let mut h = Hierarchy::new(scene, &self.settings.hierarchy)
             .map_err(|e| SolutionError::invalid(format!("hierarchy: {e}")))?;
@@ -890,7 +915,9 @@ impl Solution {
         let mismatch = |e: Error| SolutionError::Scene {
             what: format!("{e} (a build with another depth rule?)"),
         };
-        if settings_fingerprint(&solver.settings.hierarchy) != settings_fingerprint(&self.settings.hierarchy) {
+        if settings_fingerprint(&solver.settings.hierarchy)
+            != settings_fingerprint(&self.settings.hierarchy)
+        {
             return Err(SolutionError::Scene {
                 what: "the hierarchy settings differ from the solution's".into(),
             });

@@ -50,7 +50,12 @@ fn scene() -> Scene {
             ),
             tri,
         ],
-        vec!["ceiling".into(), "floor".into(), "wall".into(), "gable".into()],
+        vec![
+            "ceiling".into(),
+            "floor".into(),
+            "wall".into(),
+            "gable".into(),
+        ],
     )
 }
 
@@ -113,7 +118,10 @@ fn a_file_round_trips_bit_exactly() {
     s.relax = true;
     s.until = Some(1e-9);
     let sol = solved(&scene, &s, 7);
-    assert!(sol.hierarchy.dirty.iter().any(|&d| d), "some polygon holds pending dI");
+    assert!(
+        sol.hierarchy.dirty.iter().any(|&d| d),
+        "some polygon holds pending dI"
+    );
     assert!(sol.solver.reference_power.is_some());
     let bytes = sol.to_bytes();
     let back = Solution::from_bytes(&bytes).unwrap();
@@ -124,9 +132,15 @@ fn a_file_round_trips_bit_exactly() {
     assert_eq!(back.hierarchy, sol.hierarchy);
     assert_eq!(back.polygons, sol.polygons);
     assert_eq!(back.stop, StopReason::ShotLimit);
-    assert_eq!(back.unshot_fraction.to_bits(), sol.unshot_fraction.to_bits());
+    assert_eq!(
+        back.unshot_fraction.to_bits(),
+        sol.unshot_fraction.to_bits()
+    );
     let (a, b) = (&back.solver, &sol.solver);
-    assert_eq!(a.reference_power.map(f64::to_bits), b.reference_power.map(f64::to_bits));
+    assert_eq!(
+        a.reference_power.map(f64::to_bits),
+        b.reference_power.map(f64::to_bits)
+    );
     assert_eq!(bits(&a.sent_returned), bits(&b.sent_returned));
     assert_eq!(a.history.len(), 7);
     for (x, y) in a.history.iter().zip(&b.history) {
@@ -146,7 +160,13 @@ fn every_setting_survives_the_file() {
     for (variant, acos, shots, until, overshoot) in [
         (Variant::Hemicube, AcosMode::Table, None, Some(0.25), true),
         (Variant::Hybrid, AcosMode::Exact, Some(3), None, false),
-        (Variant::HybridClamp, AcosMode::Exact, Some(2), Some(0.5), false),
+        (
+            Variant::HybridClamp,
+            AcosMode::Exact,
+            Some(2),
+            Some(0.5),
+            false,
+        ),
     ] {
         s.variant = variant;
         s.acos = acos;
@@ -190,8 +210,15 @@ fn a_resumed_solve_continues_exactly() {
             push_pull_s: 0.0,
             ..h.clone()
         };
-        assert!(untimed(&again.hierarchy) == untimed(&whole.hierarchy), "{accel}");
-        assert_eq!(bits(&again.hierarchy.b), bits(&whole.hierarchy.b), "{accel}");
+        assert!(
+            untimed(&again.hierarchy) == untimed(&whole.hierarchy),
+            "{accel}"
+        );
+        assert_eq!(
+            bits(&again.hierarchy.b),
+            bits(&whole.hierarchy.b),
+            "{accel}"
+        );
         assert_eq!(
             bits(&again.solver.sent_returned),
             bits(&whole.solver.sent_returned),
@@ -228,7 +255,10 @@ fn wrong_magic_and_version_are_named() {
         Err(SolutionError::Magic { found }) => assert_eq!(found, b[..8].to_vec()),
         other => panic!("{other:?}"),
     }
-    let text = SolutionError::Magic { found: b"P3\n4 4\n2".to_vec() }.to_string();
+    let text = SolutionError::Magic {
+        found: b"P3\n4 4\n2".to_vec(),
+    }
+    .to_string();
     assert!(text.contains("not a miprad solution"), "{text}");
     let mut b = good.clone();
     b[8..12].copy_from_slice(&2u32.to_le_bytes());
@@ -236,7 +266,9 @@ fn wrong_magic_and_version_are_named() {
         Solution::from_bytes(&b).unwrap_err(),
         SolutionError::Version { found: 2 }
     );
-    assert!(SolutionError::Version { found: 2 }.to_string().contains("version 2"));
+    assert!(SolutionError::Version { found: 2 }
+        .to_string()
+        .contains("version 2"));
 }
 
 #[test]
@@ -269,13 +301,17 @@ fn truncation_names_the_section_it_ends_in() {
     ];
     for (len, section) in cases {
         match Solution::from_bytes(&good[..len]) {
-            Err(SolutionError::Truncated { section: s, len: l, .. }) => {
+            Err(SolutionError::Truncated {
+                section: s, len: l, ..
+            }) => {
                 assert_eq!((s, l), (section, len as u64), "cut at {len}");
             }
             other => panic!("cut at {len}: expected truncation in the {section}, got {other:?}"),
         }
     }
-    let e = Solution::from_bytes(&good[..nodes_at + 7]).unwrap_err().to_string();
+    let e = Solution::from_bytes(&good[..nodes_at + 7])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("truncated in the node radiosity"), "{e}");
     let mut long = good.clone();
     long.push(0);
@@ -309,7 +345,9 @@ fn huge_counts_are_refused_before_allocating() {
     let mut b = good.clone();
     put_u64(&mut b, 40, MAX_NODES as u64);
     match Solution::from_bytes(&b) {
-        Err(SolutionError::Truncated { section, needed, .. }) => {
+        Err(SolutionError::Truncated {
+            section, needed, ..
+        }) => {
             assert_eq!(section, "node radiosity");
             assert!(needed > (MAX_NODES * NODE_BYTES) as u64);
         }
@@ -319,7 +357,10 @@ fn huge_counts_are_refused_before_allocating() {
     put_u64(&mut b, 56, MAX_SHOTS);
     assert!(matches!(
         Solution::from_bytes(&b),
-        Err(SolutionError::Truncated { section: "shot history", .. })
+        Err(SolutionError::Truncated {
+            section: "shot history",
+            ..
+        })
     ));
 }
 
@@ -376,7 +417,11 @@ fn another_scene_is_named_by_its_first_differing_polygon() {
     );
     let mut unstitched = scene.clone();
     unstitched.polygons[3].stitches.clear();
-    assert!(sol.check_scene(&unstitched).unwrap_err().to_string().contains("polygon 3"));
+    assert!(sol
+        .check_scene(&unstitched)
+        .unwrap_err()
+        .to_string()
+        .contains("polygon 3"));
 
     let mut fewer = scene.clone();
     fewer.polygons.pop();

@@ -74,7 +74,11 @@ fn resuming_500_shots_to_1000_equals_an_uninterrupted_solve() {
             .map(|h| (h.polygon, h.level, h.res, h.links))
             .collect::<Vec<_>>()
     };
-    assert_eq!(shots(&resumed.report), shots(&whole.report), "the same shots");
+    assert_eq!(
+        shots(&resumed.report),
+        shots(&whole.report),
+        "the same shots"
+    );
     let (a, b) = (&resumed.hierarchy, &whole.hierarchy);
     let mut worst = 0.0f64;
     for p in 0..scene.polygons.len() {
@@ -103,10 +107,43 @@ fn solve_resume_continues_through_the_command_line() {
         assert_eq!(code, 0, "{args:?}\n{out}\n{err}");
         out
     };
-    run(&["solve", &scene, "--shots", "6", "--hemicube", "64", "--validate", "--save", &s(&a)]);
-    let out = run(&["solve", &scene, "--resume", &s(&a), "--shots", "12", "--validate", "--save", &s(&b)]);
-    assert!(out.contains("resuming") && out.contains("after 6 shots"), "{out}");
-    run(&["solve", &scene, "--shots", "12", "--hemicube", "64", "--validate", "--save", &s(&c)]);
+    run(&[
+        "solve",
+        &scene,
+        "--shots",
+        "6",
+        "--hemicube",
+        "64",
+        "--validate",
+        "--save",
+        &s(&a),
+    ]);
+    let out = run(&[
+        "solve",
+        &scene,
+        "--resume",
+        &s(&a),
+        "--shots",
+        "12",
+        "--validate",
+        "--save",
+        &s(&b),
+    ]);
+    assert!(
+        out.contains("resuming") && out.contains("after 6 shots"),
+        "{out}"
+    );
+    run(&[
+        "solve",
+        &scene,
+        "--shots",
+        "12",
+        "--hemicube",
+        "64",
+        "--validate",
+        "--save",
+        &s(&c),
+    ]);
     let (b, c) = (Solution::read(&b).unwrap(), Solution::read(&c).unwrap());
     assert_eq!((b.shots(), c.shots()), (12, 12));
     let bits = |s: &Solution| {
@@ -118,7 +155,10 @@ fn solve_resume_continues_through_the_command_line() {
             .map(|v| v.map(f64::to_bits))
             .collect::<Vec<_>>()
     };
-    assert!(bits(&b) == bits(&c), "resumed and uninterrupted states differ");
+    assert!(
+        bits(&b) == bits(&c),
+        "resumed and uninterrupted states differ"
+    );
 
     let (code, _, err) = miprad(["solve", &scene, "--resume", &s(&a), "--relax"]);
     assert_eq!(code, 1);
@@ -170,7 +210,12 @@ fn a_camera_path_writes_one_image_per_camera_each_equal_to_a_single_render() {
     std::fs::create_dir(&out_dir).unwrap();
     let out = out_dir.join("view.png");
     let render = |extra: &[&str], output: &Path| {
-        let mut args = vec!["render".to_string(), cornell(), "--solution".into(), s(&solution)];
+        let mut args = vec![
+            "render".to_string(),
+            cornell(),
+            "--solution".into(),
+            s(&solution),
+        ];
         args.extend(["--validate", "-o"].map(String::from));
         args.push(s(output));
         args.extend(size.map(String::from));
@@ -193,14 +238,22 @@ fn a_camera_path_writes_one_image_per_camera_each_equal_to_a_single_render() {
         // Each image is what `render --camera` of its camera (as printed) writes.
         let cameras: Vec<&str> = stdout
             .lines()
-            .filter_map(|l| l.strip_prefix("wrote ")?.split_once(" camera ").map(|x| x.1))
+            .filter_map(|l| {
+                l.strip_prefix("wrote ")?
+                    .split_once(" camera ")
+                    .map(|x| x.1)
+            })
             .collect();
         assert_eq!(cameras.len(), count, "{stdout}");
         for (i, camera) in cameras.iter().enumerate() {
             let single = dir.join("single.png");
             render(&["--camera", camera], &single);
             let a = std::fs::read(out_dir.join(&expected[i])).unwrap();
-            assert!(a == std::fs::read(&single).unwrap(), "image {} differs from --camera {camera}", i + 1);
+            assert!(
+                a == std::fs::read(&single).unwrap(),
+                "image {} differs from --camera {camera}",
+                i + 1
+            );
         }
         if frames.is_some() {
             assert_eq!(cameras[0], "0.278,0.273,-0.8,0.278,0.273,0,0,1,0,39.3");
@@ -240,7 +293,10 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
         t.lines()
             .map(|l| match l.strip_prefix("v ") {
                 Some(rest) => {
-                    let v: Vec<f64> = rest.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                    let v: Vec<f64> = rest
+                        .split_whitespace()
+                        .map(|x| x.parse().unwrap())
+                        .collect();
                     format!("v {} {} {}", v[0] * 1.001, v[1] * 1.001, v[2] * 1.001)
                 }
                 None => l.to_string(),
@@ -260,23 +316,46 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
     let cornell = cornell();
     let cases: [(&str, &Path, &str); 6] = [
         (&cornell, &truncated, "truncated in the node radiosity"),
-        (&cornell, &version, "format version 2; this build reads version 1"),
+        (
+            &cornell,
+            &version,
+            "format version 2; this build reads version 1",
+        ),
         (&cornell, &corrupt, "corrupt: checksum"),
         (&cornell, &text, "not a miprad solution file"),
-        (moved.to_str().unwrap(), &solution, "made for another scene: polygon 0 (object floor): its geometry differs"),
-        (repainted.to_str().unwrap(), &solution, "its material differs"),
+        (
+            moved.to_str().unwrap(),
+            &solution,
+            "made for another scene: polygon 0 (object floor): its geometry differs",
+        ),
+        (
+            repainted.to_str().unwrap(),
+            &solution,
+            "its material differs",
+        ),
     ];
     let out = dir.join("out");
     std::fs::create_dir(&out).unwrap();
     for (scene, sol, says) in cases {
         for cmd in ["render", "export"] {
             let target = out.join(if cmd == "render" { "x.png" } else { "x.glb" });
-            let (code, stdout, err) = miprad([cmd, scene, "--solution", &s(sol), "-o", &s(&target)]);
+            let (code, stdout, err) =
+                miprad([cmd, scene, "--solution", &s(sol), "-o", &s(&target)]);
             assert_eq!(code, 1, "{cmd} {}: {stdout}\n{err}", sol.display());
-            let errors: Vec<&str> = err.lines().filter(|l| !l.starts_with("warning: ")).collect();
+            let errors: Vec<&str> = err
+                .lines()
+                .filter(|l| !l.starts_with("warning: "))
+                .collect();
             assert_eq!(errors.len(), 1, "{err}");
-            assert!(errors[0].starts_with("error: solution ") && errors[0].contains(says), "{cmd}: {err}");
-            assert!(files_in(&out).is_empty(), "{cmd} wrote {:?}", files_in(&out));
+            assert!(
+                errors[0].starts_with("error: solution ") && errors[0].contains(says),
+                "{cmd}: {err}"
+            );
+            assert!(
+                files_in(&out).is_empty(),
+                "{cmd} wrote {:?}",
+                files_in(&out)
+            );
         }
     }
     // Resuming refuses them the same way, before any shot.
@@ -309,10 +388,25 @@ fn exported(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let solution = dir.join("s.mrad");
     let glb = dir.join("s.glb");
     let (code, out, err) = miprad([
-        "solve", &s(&scene), "--shots", "20", "--hemicube", "64", "--validate", "--save", &s(&solution),
+        "solve",
+        &s(&scene),
+        "--shots",
+        "20",
+        "--hemicube",
+        "64",
+        "--validate",
+        "--save",
+        &s(&solution),
     ]);
     assert_eq!(code, 0, "{out}\n{err}");
-    let (code, out, err) = miprad(["export", &s(&scene), "--solution", &s(&solution), "-o", &s(&glb)]);
+    let (code, out, err) = miprad([
+        "export",
+        &s(&scene),
+        "--solution",
+        &s(&solution),
+        "-o",
+        &s(&glb),
+    ]);
     assert_eq!(code, 0, "{out}\n{err}");
     assert!(out.contains("4 meshes"), "{out}");
     (scene, solution, glb)
@@ -347,10 +441,14 @@ fn read_glb(path: &Path) -> Vec<(String, Vec<[Vertex; 3]>)> {
             let rad_acc = prim
                 .get(&gltf::Semantic::Extras("RADIANCE".into()))
                 .expect("a _RADIANCE attribute");
-            let rad: Vec<[f32; 3]> = gltf::accessor::Iter::<[f32; 3]>::new(rad_acc, |_| Some(&blob[..]))
-                .unwrap()
-                .collect();
-            assert_eq!((pos.len(), col.len(), rad.len()), (pos.len(), pos.len(), pos.len()));
+            let rad: Vec<[f32; 3]> =
+                gltf::accessor::Iter::<[f32; 3]>::new(rad_acc, |_| Some(&blob[..]))
+                    .unwrap()
+                    .collect();
+            assert_eq!(
+                (pos.len(), col.len(), rad.len()),
+                (pos.len(), pos.len(), pos.len())
+            );
             let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
             for t in idx.chunks(3) {
                 let v = |i: u32| (pos[i as usize], col[i as usize], rad[i as usize]);
@@ -387,7 +485,10 @@ fn export_writes_the_solutions_radiance_at_every_vertex() {
         let polys: Vec<usize> = (0..scene.polygons.len())
             .filter(|&p| scene.polygons[p].object == object)
             .collect();
-        let drawn: usize = polys.iter().map(|&p| scene.polygons[p].triangle_count()).sum();
+        let drawn: usize = polys
+            .iter()
+            .map(|&p| scene.polygons[p].triangle_count())
+            .sum();
         assert_eq!(tris.len(), drawn, "{name}: triangles");
         for tri in tris {
             // The polygon holding the triangle: the one whose parameter square holds its
@@ -419,7 +520,15 @@ fn export_writes_the_solutions_radiance_at_every_vertex() {
                     m
                 } else {
                     let (u, v) = inverse_bilinear(q, x);
-                    expected(&scene, &h, p, u.clamp(0.0, 1.0), v.clamp(0.0, 1.0), false, None)
+                    expected(
+                        &scene,
+                        &h,
+                        p,
+                        u.clamp(0.0, 1.0),
+                        v.clamp(0.0, 1.0),
+                        false,
+                        None,
+                    )
                 };
                 for k in 0..3 {
                     let got = f64::from(radiance[k]);
@@ -428,7 +537,11 @@ fn export_writes_the_solutions_radiance_at_every_vertex() {
                     // difference per leaf width: 1e-5 of the scene's brightest value.
                     let tol = 1e-5 * 20.0 / PI + 1e-6 * want[k].abs();
                     worst = worst.max((got - want[k]).abs());
-                    assert!((got - want[k]).abs() <= tol, "{name} polygon {p} at {x}: {got} vs {}", want[k]);
+                    assert!(
+                        (got - want[k]).abs() <= tol,
+                        "{name} polygon {p} at {x}: {got} vs {}",
+                        want[k]
+                    );
                     assert_eq!(colour[k], radiance[k].clamp(0.0, 1.0), "{name}: COLOR_0");
                 }
                 checked += 1;
@@ -452,7 +565,8 @@ fn export_passes_the_khronos_validator() {
     let module = std::env::var_os("MIPRAD_GLTF_VALIDATOR")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("target/gltf-validator/node_modules/gltf-validator")
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("target/gltf-validator/node_modules/gltf-validator")
         });
     assert!(
         module.join("package.json").exists(),
@@ -471,8 +585,13 @@ fn export_passes_the_khronos_validator() {
         .output()
         .expect("run node");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    let issues: serde_json::Value = serde_json::from_str(stdout.trim()).expect("the validator's JSON");
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let issues: serde_json::Value =
+        serde_json::from_str(stdout.trim()).expect("the validator's JSON");
     println!("glTF validator: {issues}");
     assert_eq!(issues["numErrors"], 0, "{issues:#}");
     assert_eq!(issues["numWarnings"], 0, "{issues:#}");

@@ -26,7 +26,10 @@ pub(crate) struct ExportArgs {
 pub(crate) fn export(args: &ExportArgs) -> Result<()> {
     check_export_path(&args.output)?;
     if !args.exposure.is_finite() {
-        bail!("invalid setting --exposure: {} must be finite", args.exposure);
+        bail!(
+            "invalid setting --exposure: {} must be finite",
+            args.exposure
+        );
     }
     let (scene, hierarchy, _) = super::solve::load_solution(&args.solution, &args.scene)?;
     let stats = write_glb(&args.output, &scene, &hierarchy, args.exposure)?;

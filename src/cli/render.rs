@@ -61,11 +61,12 @@ fn numbered(path: &Path, index: usize) -> PathBuf {
 /// `camera` in the `--camera` syntax; Rust prints the shortest decimal that reads back as the
 /// same `f64`, so the text gives the same camera again.
 pub(crate) fn camera_arg(c: &Camera) -> String {
-    let v = [
-        c.eye.x, c.eye.y, c.eye.z, c.target.x, c.target.y, c.target.z, c.up.x, c.up.y, c.up.z,
-        c.fov_y_deg,
-    ];
-    v.map(|x| x.to_string()).join(",")
+    let mut v: Vec<f64> = [c.eye, c.target, c.up]
+        .iter()
+        .flat_map(|p| p.to_array())
+        .collect();
+    v.push(c.fov_y_deg);
+    v.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
 }
 
 /// The cameras of a camera-path file: one per line in the `--camera` syntax; `#` starts a
@@ -130,7 +131,8 @@ fn cameras(args: &RenderArgs) -> Result<Option<Vec<Camera>>> {
         None => keys,
     };
     for (i, c) in cams.iter().enumerate() {
-        camera_frame(c).with_context(|| format!("camera path {}: image {}", path.display(), i + 1))?;
+        camera_frame(c)
+            .with_context(|| format!("camera path {}: image {}", path.display(), i + 1))?;
     }
     Ok(Some(cams))
 }
@@ -207,7 +209,12 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     let mut progress = shot_progress(&bar);
 
     let mut session = args.saved.start(&gpu, &prepared)?;
-    let mut renderer = Renderer::new(&gpu, scene, &session.solver.hierarchy, &args.image.render_settings())?;
+    let mut renderer = Renderer::new(
+        &gpu,
+        scene,
+        &session.solver.hierarchy,
+        &args.image.render_settings(),
+    )?;
     let mut written = Vec::new();
     while !session.solver.done() {
         match session.step()? {
@@ -241,7 +248,14 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     for p in &written {
         println!("wrote {}", p.display());
     }
-    let images = write_views(&gpu, &mut renderer, scene, &hierarchy, args, cameras.as_deref())?;
+    let images = write_views(
+        &gpu,
+        &mut renderer,
+        scene,
+        &hierarchy,
+        args,
+        cameras.as_deref(),
+    )?;
     print_timing(&renderer, args);
 
     if let Some(path) = &args.solve.report {
@@ -339,7 +353,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("miprad-camera-path-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("path.txt");
-        std::fs::write(&p, "# orbit\n\n0,1,5, 0,0.5,0, 0,1,0, 40  # first\n2,1,5,0,0.5,0,0,1,0,40\n").unwrap();
+        std::fs::write(
+            &p,
+            "# orbit\n\n0,1,5, 0,0.5,0, 0,1,0, 40  # first\n2,1,5,0,0.5,0,0,1,0,40\n",
+        )
+        .unwrap();
         let c = read_camera_path(&p).unwrap();
         assert_eq!(c.len(), 2);
         assert_eq!(c[0].eye, DVec3::new(0.0, 1.0, 5.0));
@@ -347,7 +365,10 @@ mod tests {
         let e = read_camera_path(&p).unwrap_err().to_string();
         assert!(e.contains("path.txt:2:") && e.contains("10 numbers"), "{e}");
         std::fs::write(&p, "# nothing\n").unwrap();
-        assert!(read_camera_path(&p).unwrap_err().to_string().contains("no cameras"));
+        assert!(read_camera_path(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("no cameras"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

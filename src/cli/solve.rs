@@ -130,7 +130,10 @@ impl SolutionArgs {
 /// A saved solution ready to render: the scene (read from `scene_path`, cut with the
 /// solution's settings and checked against its fingerprints), its hierarchies pushed, and the
 /// solution.
-pub(crate) fn load_solution(solution: &Path, scene_path: &Path) -> Result<(Scene, Hierarchy, Solution)> {
+pub(crate) fn load_solution(
+    solution: &Path,
+    scene_path: &Path,
+) -> Result<(Scene, Hierarchy, Solution)> {
     let saved = Solution::read(solution)?;
     let raw = super::args::load(scene_path)?;
     let scene = miprad::session::mesh(&raw, &saved.settings);
@@ -190,7 +193,9 @@ mod tests {
     #[test]
     fn every_solve_option_is_classified_for_resume() {
         let cmd = Solve::command();
-        let free = ["shots", "until", "report", "validate", "device", "save", "resume"];
+        let free = [
+            "shots", "until", "report", "validate", "device", "save", "resume",
+        ];
         for a in cmd.get_arguments() {
             let id = a.get_id().as_str();
             if id == "help" {
@@ -202,17 +207,33 @@ mod tests {
             );
         }
         for id in SHAPING.iter().chain(&NOT_WITH_SOLUTION) {
-            assert!(cmd.get_arguments().any(|a| a.get_id() == *id), "{id} is no solve option");
+            assert!(
+                cmd.get_arguments().any(|a| a.get_id() == *id),
+                "{id} is no solve option"
+            );
         }
     }
 
     #[test]
     fn resume_refuses_the_options_that_shape_the_solve() {
         let base = ["solve", "--resume", "a.mrad"];
-        assert!(Solve::try_parse_from(base.iter().chain(&["--shots", "9", "--until", "0.1"])).is_ok());
-        for extra in [&["--relax"][..], &["--patch-size", "0.1"], &["--ff", "hemicube"], &["--no-leave-out"]] {
-            let e = Solve::try_parse_from(base.iter().chain(extra)).err().expect("refused");
-            assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict, "{extra:?}");
+        assert!(
+            Solve::try_parse_from(base.iter().chain(&["--shots", "9", "--until", "0.1"])).is_ok()
+        );
+        for extra in [
+            &["--relax"][..],
+            &["--patch-size", "0.1"],
+            &["--ff", "hemicube"],
+            &["--no-leave-out"],
+        ] {
+            let e = Solve::try_parse_from(base.iter().chain(extra))
+                .err()
+                .expect("refused");
+            assert_eq!(
+                e.kind(),
+                clap::error::ErrorKind::ArgumentConflict,
+                "{extra:?}"
+            );
         }
     }
 }
