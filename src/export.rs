@@ -309,6 +309,8 @@ pub fn glb(
             roughness_factor: json::material::StrengthFactor(1.0),
             ..Default::default()
         },
+        // Other gltf-json features, which another crate in the tree may enable, add fields.
+        #[allow(clippy::needless_update)]
         extensions: Some(json::extensions::material::Material {
             unlit: Some(json::extensions::material::Unlit {}),
             ..Default::default()

@@ -7,14 +7,12 @@ mod common;
 use common::*;
 use glam::DVec3;
 use miprad::radiosity::hierarchy::Hierarchy;
-use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::render::{
     ambient_term, check_output_path, render_image, write_image, Image, RenderSettings,
 };
 use miprad::scene::{Camera, Polygon, Scene};
 use miprad::Error;
-use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
 fn files_in(dir: &Path) -> Vec<String> {

@@ -110,12 +110,12 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     let gpu = GpuShared::with_extensions(&args.solve.device.desc(), &extensions)?;
 
     let (scene, source) = match &loaded {
-        Loaded::Saved((scene, hierarchy, solution)) => (
-            scene,
+        Loaded::Saved(saved) => (
+            &saved.0,
             Source::Saved {
-                hierarchy,
-                shots: solution.shots(),
-                unshot: solution.unshot_fraction,
+                hierarchy: &saved.1,
+                shots: saved.2.shots(),
+                unshot: saved.2.unshot_fraction,
             },
         ),
         Loaded::Solve(prepared) => (
@@ -172,13 +172,16 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
     Ok(())
 }
 
-/// What `view` loaded: a saved solution, or a scene to solve.
+/// What `view` loaded: a saved solution, or a scene to solve (one value per run, so the
+/// variants' sizes do not matter).
+#[allow(clippy::large_enum_variant)]
 enum Loaded {
     Saved((Scene, Hierarchy, miprad::solution::Solution)),
     Solve(super::solve::Prepared),
 }
 
-/// What the window shows: a solve in progress, or a saved solution.
+/// What the window shows: a solve in progress, or a saved solution (one value per run).
+#[allow(clippy::large_enum_variant)]
 enum Source<'s> {
     Solving(Session<'s>),
     Saved {
