@@ -26,7 +26,7 @@ use crate::atlas::{Atlas, MAX_ATLAS_SIDE, MAX_ATLAS_TEXELS};
 use crate::error::{Error, Result};
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
-use crate::scene::{edge_parameter, Polygon, Rgb, Scene};
+use crate::scene::{Polygon, Rgb, Scene};
 use glam::DVec3;
 use gltf_json as json;
 use json::validation::Checked::Valid;
@@ -89,27 +89,18 @@ pub fn polygon_mesh(p: &Polygon) -> PolygonMesh {
             triangles,
         };
     }
-    // The outline as Polygon::outline builds it, with each point's parameter.
-    let mut outline = Vec::with_capacity(n + p.stitches.len());
-    for k in 0..n {
-        let (a, b) = (p.corners[k], p.corners[(k + 1) % n]);
-        outline.push((a, corner_param(p, k)));
-        let tol = 1e-6 * (b - a).length();
-        let mut on: Vec<(f64, DVec3)> = p
-            .stitches
-            .iter()
-            .filter_map(|&s| {
-                edge_parameter(a, b, s, tol)
-                    .filter(|&t| t > 0.0 && t < 1.0)
-                    .map(|t| (t, s))
-            })
-            .collect();
-        on.sort_by(|x, y| x.0.total_cmp(&y.0));
-        outline.extend(on.into_iter().map(|(t, s)| (s, edge_param(p, k, t))));
-    }
+    // The outline with each point's parameter.
+    let outline = p.outline_points();
     let m = outline.len() as u32;
     let mut vertices = vec![(p.centre(), Param::Uv(0.5, 0.5))];
-    vertices.extend(outline);
+    vertices.extend(outline.iter().map(|o| {
+        let param = if o.t == 0.0 {
+            corner_param(p, o.edge)
+        } else {
+            edge_param(p, o.edge, o.t)
+        };
+        (o.point, param)
+    }));
     let triangles = (0..m).map(|i| [0, 1 + i, 1 + (i + 1) % m]).collect();
     PolygonMesh {
         vertices,
@@ -456,8 +447,10 @@ mod tests {
     use super::*;
     use crate::radiosity::hierarchy::HierarchySettings;
 
-    fn v(x: f64, y: f64, z: f64) -> DVec3 {
-        DVec3::new(x, y, z)
+    /// A grey polygon of object 0 from its corners.
+    fn polygon(c: &[[f64; 3]]) -> Polygon {
+        let c: Vec<DVec3> = c.iter().map(|p| DVec3::from_array(*p)).collect();
+        Polygon::new(&c, [0.5; 3], [0.0; 3], 0)
     }
 
     fn param_point(p: &Polygon, param: Param) -> DVec3 {
@@ -469,17 +462,7 @@ mod tests {
 
     #[test]
     fn meshes_are_the_rasterisers_triangles_with_exact_parameters() {
-        let quad = Polygon::new(
-            &[
-                v(0.0, 0.0, 0.0),
-                v(2.0, 0.0, 0.0),
-                v(1.8, 1.5, 0.0),
-                v(0.1, 1.6, 0.0),
-            ],
-            [0.5; 3],
-            [0.0; 3],
-            0,
-        );
+        let quad = polygon(&[[0., 0., 0.], [2., 0., 0.], [1.8, 1.5, 0.], [0.1, 1.6, 0.]]);
         let mut stitched = quad.clone();
         stitched.stitches = vec![
             quad.point(0.25, 0.0),
@@ -488,12 +471,7 @@ mod tests {
             quad.point(0.4, 1.0),
             quad.point(0.0, 0.1),
         ];
-        let tri = Polygon::new(
-            &[v(0.0, 0.0, 1.0), v(1.0, 0.0, 1.0), v(0.2, 1.0, 1.0)],
-            [0.5; 3],
-            [0.0; 3],
-            0,
-        );
+        let tri = polygon(&[[0., 0., 1.], [1., 0., 1.], [0.2, 1., 1.]]);
         let mut stitched_tri = tri.clone();
         stitched_tri.stitches = vec![
             0.5 * (tri.corners[1] + tri.corners[2]),
@@ -525,17 +503,7 @@ mod tests {
     /// apex the top row's mean.
     #[test]
     fn reconstruction_is_the_view_shaders() {
-        let p = Polygon::new(
-            &[
-                v(0.0, 0.0, 0.0),
-                v(1.0, 0.0, 0.0),
-                v(1.0, 1.0, 0.0),
-                v(0.0, 1.0, 0.0),
-            ],
-            [0.5; 3],
-            [0.0; 3],
-            0,
-        );
+        let p = polygon(&[[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]]);
         let scene = Scene::from_polygons("t", vec![p], vec!["o".into()]);
         let s = HierarchySettings {
             patch_size: 0.25,

@@ -300,14 +300,7 @@ impl Renderer {
         self.atlas
             .texels(scene, hierarchy, self.settings.ambient, &mut self.texels);
         self.view.upload(&self.texels)?;
-        let pixels = self
-            .view
-            .render(self.view_proj.as_mat4(), self.settings.show_patches)?;
-        Ok(Image {
-            width: self.settings.width,
-            height: self.settings.height,
-            radiance: pixels.iter().map(|p| [p[0], p[1], p[2]]).collect(),
-        })
+        self.render_uploaded()
     }
 }
 

@@ -79,7 +79,7 @@ pub enum SolutionError {
         limit: u64,
     },
     /// Bytes after the checksum.
-    #[error("{} bytes after the end its header's counts give ({needed} bytes)", .len - .needed)]
+    #[error("{} bytes more than the {needed} its header's counts give", .len - .needed)]
     Trailing { len: u64, needed: u64 },
     /// The checksum does not match the bytes.
     #[error("corrupt: checksum {stored:016x} stored, {computed:016x} computed from the bytes")]

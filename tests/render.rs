@@ -15,15 +15,6 @@ use miprad::scene::{Camera, Polygon, Scene};
 use miprad::Error;
 use std::path::{Path, PathBuf};
 
-fn files_in(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .expect("readable dir")
-        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
-
 /// A trapezoid floor (z = 0, facing up: not a parallelogram, so the bilinear map is not
 /// affine), a wall behind it facing the camera, and a light above the floor facing down, which
 /// the camera sees from behind (culled: the floor shows through it).

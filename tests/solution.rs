@@ -18,15 +18,6 @@ use miprad::solution::Solution;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-fn files_in(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .expect("readable dir")
-        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
-
 fn s(p: &Path) -> String {
     p.to_string_lossy().into_owned()
 }

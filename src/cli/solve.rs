@@ -177,38 +177,29 @@ pub(crate) fn solve(scene_path: &Path, args: &SolveArgs, saved: &SolutionArgs) -
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::Cli;
     use clap::{CommandFactory, Parser};
 
-    #[derive(Parser)]
-    struct Solve {
-        #[command(flatten)]
-        solve: SolveArgs,
-        #[command(flatten)]
-        saved: SolutionArgs,
-    }
-
-    /// Every solve option is either in [`SHAPING`] or one of those a resume may change (the
-    /// stop, the report, the device): a new option must say which, or `--resume` would take
-    /// it silently.
+    /// Every option of `miprad solve` is either in [`SHAPING`] or one a resume may change (the
+    /// stop, the report, the device, saving): a new option must say which, or `--resume` would
+    /// take it silently.
     #[test]
     fn every_solve_option_is_classified_for_resume() {
-        let cmd = Solve::command();
+        let cli = Cli::command();
+        let solve = cli.find_subcommand("solve").expect("a solve subcommand");
         let free = [
-            "shots", "until", "report", "validate", "device", "save", "resume",
+            "scene", "shots", "until", "report", "validate", "device", "save", "resume",
         ];
-        for a in cmd.get_arguments() {
+        for a in solve.get_arguments() {
             let id = a.get_id().as_str();
-            if id == "help" {
-                continue;
-            }
             assert!(
-                SHAPING.contains(&id) || free.contains(&id),
+                id == "help" || SHAPING.contains(&id) || free.contains(&id),
                 "solve option {id} is neither in SHAPING nor one a resume may change"
             );
         }
         for id in SHAPING.iter().chain(&NOT_WITH_SOLUTION) {
             assert!(
-                cmd.get_arguments().any(|a| a.get_id() == *id),
+                solve.get_arguments().any(|a| a.get_id() == *id),
                 "{id} is no solve option"
             );
         }
@@ -216,19 +207,18 @@ mod tests {
 
     #[test]
     fn resume_refuses_the_options_that_shape_the_solve() {
-        let base = ["solve", "--resume", "a.mrad"];
-        assert!(
-            Solve::try_parse_from(base.iter().chain(&["--shots", "9", "--until", "0.1"])).is_ok()
-        );
+        let parse = |extra: &[&str]| {
+            let base = ["miprad", "solve", "x.obj", "--resume", "a.mrad"];
+            Cli::try_parse_from(base.iter().chain(extra)).map(|_| ())
+        };
+        assert!(parse(&["--shots", "9", "--until", "0.1", "--save", "b.mrad"]).is_ok());
         for extra in [
             &["--relax"][..],
             &["--patch-size", "0.1"],
             &["--ff", "hemicube"],
             &["--no-leave-out"],
         ] {
-            let e = Solve::try_parse_from(base.iter().chain(extra))
-                .err()
-                .expect("refused");
+            let e = parse(extra).expect_err("refused");
             assert_eq!(
                 e.kind(),
                 clap::error::ErrorKind::ArgumentConflict,

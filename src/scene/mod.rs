@@ -69,23 +69,36 @@ impl Polygon {
     /// The boundary as rasterised: the corners counter-clockwise, with the stitches inserted
     /// in order along the edges they lie on.
     pub fn outline(&self) -> Vec<DVec3> {
+        self.outline_points().into_iter().map(|o| o.point).collect()
+    }
+
+    /// [`Polygon::outline`] with each point's edge and place along it.
+    pub fn outline_points(&self) -> Vec<OutlinePoint> {
         let n = usize::from(self.sides);
         let mut out = Vec::with_capacity(n + self.stitches.len());
         for k in 0..n {
             let (a, b) = (self.corners[k], self.corners[(k + 1) % n]);
-            out.push(a);
+            out.push(OutlinePoint {
+                point: a,
+                edge: k,
+                t: 0.0,
+            });
             let tol = 1e-6 * (b - a).length();
-            let mut on: Vec<(f64, DVec3)> = self
+            let mut on: Vec<OutlinePoint> = self
                 .stitches
                 .iter()
                 .filter_map(|&p| {
                     edge_parameter(a, b, p, tol)
                         .filter(|&t| t > 0.0 && t < 1.0)
-                        .map(|t| (t, p))
+                        .map(|t| OutlinePoint {
+                            point: p,
+                            edge: k,
+                            t,
+                        })
                 })
                 .collect();
-            on.sort_by(|x, y| x.0.total_cmp(&y.0));
-            out.extend(on.into_iter().map(|(_, p)| p));
+            on.sort_by(|x, y| x.t.total_cmp(&y.t));
+            out.extend(on);
         }
         out
     }
@@ -136,6 +149,15 @@ impl Polygon {
     pub fn is_reflector(&self) -> bool {
         self.reflectance.iter().any(|&r| r > 0.0)
     }
+}
+
+/// A point of a polygon's outline: corner `edge` when `t` is 0, else the stitch a fraction
+/// `t` in `(0, 1)` of the way along the edge from corner `edge` to the next.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OutlinePoint {
+    pub point: DVec3,
+    pub edge: usize,
+    pub t: f64,
 }
 
 /// Where `p` lies along the line through `a` and `b` (`0` at `a`, `1` at `b`), when it is

@@ -1,6 +1,7 @@
-//! Paths the tests read and write: the shipped Cornell box and fresh temporary directories.
+//! Paths the tests read and write: the shipped Cornell box, fresh temporary directories and
+//! what is in them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The path of the shipped Cornell box, `scenes/cornell/cornell.obj`.
@@ -22,4 +23,14 @@ pub fn temp_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
+}
+
+/// The names of the files in `dir`, sorted.
+pub fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("readable dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
 }
