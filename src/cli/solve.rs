@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 13] = [
+pub(crate) const SHAPING: [&str; 16] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -29,15 +29,19 @@ pub(crate) const SHAPING: [&str; 13] = [
     "shooter_size",
     "max_aspect",
     "acos",
+    "accel",
     "overshoot",
     "relax",
+    "no_closure",
     "no_leave_out",
     "floor_shader",
+    "no_depth_prepass",
 ];
 
 /// What `--solution` (render, view, export) excludes besides [`SHAPING`]: the stop, the
 /// report, and saving or resuming a solve.
-pub(crate) const NOT_WITH_SOLUTION: [&str; 5] = ["shots", "until", "report", "save", "resume"];
+pub(crate) const NOT_WITH_SOLUTION: [&str; 6] =
+    ["shots", "until", "tolerance", "report", "save", "resume"];
 
 /// Saving a solve and resuming one (`solve`, `render`, `view`).
 #[derive(Args, Clone, Default)]
@@ -80,6 +84,7 @@ impl SolutionArgs {
         let mut settings = solution.settings.clone();
         settings.shots = solve.shots;
         settings.until = solve.until;
+        settings.tolerance = solve.tolerance;
         settings.validate()?;
         let scene = miprad::session::mesh(&raw, &settings);
         solution.check_scene(&scene).map_err(|e| e.at(path))?;
@@ -188,7 +193,8 @@ mod tests {
         let cli = Cli::command();
         let solve = cli.find_subcommand("solve").expect("a solve subcommand");
         let free = [
-            "scene", "shots", "until", "report", "validate", "device", "save", "resume",
+            "scene", "shots", "until", "tolerance", "report", "validate", "device", "save",
+            "resume",
         ];
         for a in solve.get_arguments() {
             let id = a.get_id().as_str();
