@@ -109,6 +109,8 @@ fn whole(v: f32) -> Option<u32> {
 /// Reusable decode state.
 pub struct Decoder {
     deltas: HashMap<u32, Vec<f32>>,
+    /// Per resolution, the sum of the whole hemicube's delta form factors (1 + O(1/R^2)).
+    delta_totals: HashMap<u32, f64>,
     epoch: u32,
     seen_stamp: Vec<u32>,
     /// Stamped on every ancestor of a seen node.
@@ -125,6 +127,7 @@ impl Decoder {
         let n = hierarchy.node_count();
         Ok(Decoder {
             deltas: HashMap::new(),
+            delta_totals: HashMap::new(),
             epoch: 0,
             seen_stamp: try_vec(n, 0, "decode scratch")?,
             cover_stamp: try_vec(n, 0, "decode scratch")?,
@@ -196,10 +199,7 @@ impl Decoder {
         // Pass over the pixels; runs of one node along a row reuse the last lookup.
         let mut last_key = [0.0f32; 3];
         let mut last_index = usize::MAX;
-        let mut covered = 0.0f64;
-        let mut total = 0.0f64;
         for (px, &delta) in readback.pixels.iter().zip(deltas.iter()) {
-            total += f64::from(delta);
             if px[0] == 0.0 {
                 continue;
             }
@@ -233,9 +233,13 @@ impl Decoder {
                 last_index = g;
             }
             self.pixel_sum[last_index] += f64::from(delta);
-            covered += f64::from(delta);
         }
         stats.nodes_seen = self.seen.len();
+        let total = *self
+            .delta_totals
+            .entry(readback.res)
+            .or_insert_with(|| deltas.iter().map(|&d| f64::from(d)).sum());
+        let covered: f64 = self.seen.iter().map(|&(_, _, g)| self.pixel_sum[g]).sum();
         stats.covered = if total > 0.0 { covered / total } else { 0.0 };
 
         // Cover every ancestor of a seen node: a seen node with a seen descendant is split.
@@ -252,12 +256,44 @@ impl Decoder {
         }
 
         // A split node may be covered wholly by seen descendants, leaving it no fill-in: its
-        // pixels then go to those descendants (by area), which must come after it.
-        if self.seen.iter().any(|&(_, _, g)| self.cover_stamp[g] == epoch) {
-            self.seen.sort_by_key(|&(_, node, _)| node.level);
+        // pixels then go to those descendants (by area), coarse to fine, before any link is
+        // made (split nodes are few: the others skip this).
+        let mut split: Vec<(usize, NodeId, usize)> = self
+            .seen
+            .iter()
+            .copied()
+            .filter(|&(_, _, g)| self.cover_stamp[g] == epoch)
+            .collect();
+        split.sort_by_key(|&(_, node, _)| node.level);
+        let mut seen_below = Vec::new();
+        for &(poly, node, g) in &split {
+            seen_below.clear();
+            let mut has_fill = false;
+            let mut stack: Vec<NodeId> = node.children().to_vec();
+            while let Some(c) = stack.pop() {
+                let gc = hierarchy.global_index(poly, c);
+                if self.seen_stamp[gc] == epoch {
+                    seen_below.push(gc);
+                } else if self.cover_stamp[gc] == epoch {
+                    stack.extend(c.children());
+                } else if hierarchy.area_at(gc) > 0.0 {
+                    has_fill = true;
+                    break;
+                }
+            }
+            if has_fill {
+                continue;
+            }
+            let below: f64 = seen_below.iter().map(|&gc| hierarchy.area_at(gc)).sum();
+            if below > 0.0 {
+                let share = self.pixel_sum[g] / below;
+                for &gc in &seen_below {
+                    self.pixel_sum[gc] += share * hierarchy.area_at(gc);
+                }
+                self.pixel_sum[g] = 0.0;
+            }
         }
         let mut fill = Vec::new();
-        let mut seen_below = Vec::new();
         for i in 0..self.seen.len() {
             let (poly, node, g) = self.seen[i];
             let partial = occlusion
@@ -296,12 +332,10 @@ impl Decoder {
             // longer stands for the near floor under a light.
             stats.merged += 1;
             fill.clear();
-            seen_below.clear();
             let mut stack: Vec<NodeId> = node.children().to_vec();
             while let Some(c) = stack.pop() {
                 let gc = hierarchy.global_index(poly, c);
                 if self.seen_stamp[gc] == epoch {
-                    seen_below.push(gc);
                     continue; // its own link (and its own split, if any)
                 }
                 if self.cover_stamp[gc] == epoch {
@@ -313,13 +347,7 @@ impl Decoder {
             let polygon = &scene.polygons[poly];
             let fill_area: f64 = fill.iter().map(|&c| hierarchy.area(poly, c)).sum();
             if fill_area <= 0.0 {
-                let below: f64 = seen_below.iter().map(|&gc| hierarchy.area_at(gc)).sum();
-                if below > 0.0 {
-                    for &gc in &seen_below {
-                        self.pixel_sum[gc] += self.pixel_sum[g] * hierarchy.area_at(gc) / below;
-                    }
-                }
-                continue;
+                continue; // its pixels went to its seen descendants above
             }
             for &c in &fill {
                 stats.fill_ins += 1;
