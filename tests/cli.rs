@@ -6,12 +6,12 @@ use common::*;
 
 #[test]
 fn help_documents_the_commands() {
-    let (code, out, _) = miprad(&["--help"]);
+    let (code, out, _) = miprad(["--help"]);
     assert_eq!(code, 0);
     for c in ["solve", "render", "bench", "info", "devices"] {
         assert!(out.contains(c), "--help lacks {c}: {out}");
     }
-    let (code, out, _) = miprad(&["solve", "--help"]);
+    let (code, out, _) = miprad(["solve", "--help"]);
     assert_eq!(code, 0);
     for o in [
         "--shots",
@@ -75,7 +75,7 @@ fn solve_writes_a_complete_report_or_none() {
     let dir = temp_dir("report");
     let report = dir.join("r.json");
     let r = report.to_str().unwrap();
-    let (code, out, err) = miprad(&[
+    let (code, out, err) = miprad([
         "solve",
         &cornell(),
         "--shots",
@@ -104,7 +104,7 @@ fn solve_writes_a_complete_report_or_none() {
     assert!(json["scene"]["leaves"].as_u64().unwrap() > 0);
     // An unwritable report path fails before any work and leaves nothing behind.
     let bad = dir.join("missing-dir").join("r.json");
-    let (code, _, err) = miprad(&[
+    let (code, _, err) = miprad([
         "solve",
         &cornell(),
         "--shots",
@@ -136,7 +136,7 @@ fn a_scene_no_light_reaches_is_warned_about() {
     )
     .unwrap();
     let obj = d.join("s.obj");
-    let (code, _, err) = miprad(&["solve", obj.to_str().unwrap(), "--shots", "2"]);
+    let (code, _, err) = miprad(["solve", obj.to_str().unwrap(), "--shots", "2"]);
     assert_eq!(code, 0, "{err}");
     let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
     assert_eq!(warnings.len(), 1, "{err}");
@@ -145,7 +145,7 @@ fn a_scene_no_light_reaches_is_warned_about() {
             && warnings[0].contains("winding"),
         "{err}"
     );
-    let (code, _, err) = miprad(&["solve", &cornell(), "--shots", "2"]);
+    let (code, _, err) = miprad(["solve", &cornell(), "--shots", "2"]);
     assert_eq!(code, 0);
     assert!(!err.contains("no light reached"), "{err}");
     let _ = std::fs::remove_dir_all(&d);

@@ -846,7 +846,7 @@ fn device_faults_are_clear_errors_with_no_report() {
         &report,
     );
     // And a successful solve does write it (the check above is not vacuous).
-    let (code, _, err) = miprad(&solve(&[]));
+    let (code, _, err) = miprad(solve(&[]));
     assert_eq!(code, 0, "{err}");
     assert!(report.exists());
     let _ = std::fs::remove_dir_all(&dir);

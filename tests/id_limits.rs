@@ -83,7 +83,7 @@ fn more_than_65536_polygons_solve_with_valid_ids() {
     let rec2 = solver.step().unwrap().unwrap().clone();
     assert_eq!(rec2.decode.invalid, 0);
     solver.finish();
-    let report = Report::new(&gpu.name, 0, &solver);
+    let report = Report::new(&gpu.name, 0, solver);
     assert_finite_report(&report);
     assert_eq!(report.scene.polygons, count);
     assert_eq!(report.shots, 2);

@@ -193,7 +193,7 @@ fn stiff_box(
         assert_eq!(rises, 0, "rho {rho}: unshot power rose at {rises} shots");
     }
     solver.finish();
-    let report = Report::new(&gpu.name, depth, &solver);
+    let report = Report::new(&gpu.name, depth, solver);
     assert_finite_report(&report);
     assert_clean(&gpu);
 
