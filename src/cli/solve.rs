@@ -50,8 +50,9 @@ pub(crate) struct SolutionArgs {
     /// `render --solution`, `view --solution`, `export` and `--resume`.
     #[arg(long, value_name = "SOLUTION.mrad")]
     pub save: Option<PathBuf>,
-    /// Continue the solve saved in this solution file with its settings (only --shots and
-    /// --until may be given; shots already taken count towards --shots).
+    /// Continue the solve saved in this solution file with its settings (only the stops
+    /// --shots, --until and --tolerance may be given; shots already taken count towards
+    /// --shots).
     #[arg(long, value_name = "SOLUTION.mrad", conflicts_with_all = SHAPING)]
     pub resume: Option<PathBuf>,
 }
