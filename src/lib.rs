@@ -21,6 +21,7 @@ pub mod radiosity;
 pub mod reference;
 pub mod render;
 pub mod session;
+pub mod trace;
 pub mod solution;
 pub mod scene;
 pub mod vk;

@@ -150,3 +150,58 @@ fn a_scene_no_light_reaches_is_warned_about() {
     assert!(!err.contains("no light reached"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn trace_writes_one_span_set_per_shot() {
+    let dir = temp_dir("trace");
+    let trace = dir.join("t.json");
+    let (code, _, err) = miprad([
+        "solve",
+        &cornell(),
+        "--shots",
+        "3",
+        "--hemicube",
+        "64",
+        "--validate",
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).expect("valid JSON");
+    let spans: Vec<&serde_json::Value> = doc["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["ph"] == "X")
+        .collect();
+    for name in [
+        "select",
+        "push-pull",
+        "cull",
+        "render (record, submit, wait)",
+        "raster",
+        "readback",
+        "decode",
+        "update",
+    ] {
+        let shots: Vec<u64> = spans
+            .iter()
+            .filter(|e| e["name"] == name)
+            .map(|e| e["args"]["shot"].as_u64().unwrap())
+            .collect();
+        assert_eq!(shots, vec![0, 1, 2], "{name}");
+    }
+    // A trace needs a solve: refused with a saved solution.
+    let (code, _, err) = miprad([
+        "render",
+        &cornell(),
+        "-o",
+        dir.join("x.png").to_str().unwrap(),
+        "--solution",
+        dir.join("none.mrad").to_str().unwrap(),
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+}

@@ -130,6 +130,9 @@ pub(crate) struct SolveArgs {
     /// Write the JSON report here.
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
+    /// Write the solve's timeline here as Chrome trace-event JSON (Perfetto, chrome://tracing): CPU stages and GPU timestamps per shot.
+    #[arg(long, value_name = "FILE.json")]
+    pub trace: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -213,6 +216,34 @@ impl SolveArgs {
         let settings = self.settings(&scene)?;
         settings.validate()?;
         Ok((miprad::session::mesh(&scene, &settings), settings))
+    }
+}
+
+impl SolveArgs {
+    /// Checks the output paths (`--report`, `--trace`) before any work.
+    pub(crate) fn check_outputs(&self) -> Result<()> {
+        for p in self.report.iter().chain(&self.trace) {
+            miprad::output::check_writable(p)?;
+        }
+        Ok(())
+    }
+
+    /// Starts recording the timeline when `--trace` was given.
+    pub(crate) fn trace_session(&self, session: &mut miprad::session::Session) {
+        if self.trace.is_some() {
+            session.solver.enable_trace();
+        }
+    }
+
+    /// Writes the timeline to `--trace`, if given.
+    pub(crate) fn write_trace(&self, session: &miprad::session::Session, device: &str) -> Result<()> {
+        if let Some(path) = &self.trace {
+            let doc = miprad::trace::chrome_trace(session.solver.trace(), device);
+            let bytes = serde_json::to_vec(&doc)?;
+            miprad::output::write_atomic(path, &bytes)?;
+            println!("trace written to {}", path.display());
+        }
+        Ok(())
     }
 }
 

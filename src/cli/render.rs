@@ -7,7 +7,7 @@ use super::args::{parse_camera, print_summary, progress_bar, shot_progress, Imag
 use super::solve::{load_solution, SolutionArgs, NOT_WITH_SOLUTION, SHAPING};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use miprad::output::{check_writable, write_atomic};
+use miprad::output::write_atomic;
 use miprad::radiosity::hierarchy::Hierarchy;
 use miprad::render::{camera_frame, check_output_path, write_image, Renderer};
 use miprad::scene::{Camera, Scene};
@@ -186,9 +186,7 @@ fn print_timing(renderer: &Renderer, args: &RenderArgs) {
 
 pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     check_output_path(&args.output)?;
-    if let Some(r) = &args.solve.report {
-        check_writable(r)?;
-    }
+    args.solve.check_outputs()?;
     if args.every == Some(0) {
         bail!("invalid setting --every: must be at least 1");
     }
@@ -209,6 +207,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     let mut progress = shot_progress(&bar);
 
     let mut session = args.saved.start(&gpu, &prepared)?;
+    args.solve.trace_session(&mut session);
     let mut renderer = Renderer::new(
         &gpu,
         scene,
@@ -238,6 +237,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
         b.finish_and_clear();
     }
     let solution = args.saved.capture(&session);
+    args.solve.write_trace(&session, &gpu.name)?;
     let solved = session.finish()?;
     let (report, hierarchy) = (solved.report, solved.hierarchy);
     print_summary(&report);

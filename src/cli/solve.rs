@@ -40,8 +40,8 @@ pub(crate) const SHAPING: [&str; 16] = [
 
 /// What `--solution` (render, view, export) excludes besides [`SHAPING`]: the stop, the
 /// report, and saving or resuming a solve.
-pub(crate) const NOT_WITH_SOLUTION: [&str; 6] =
-    ["shots", "until", "tolerance", "report", "save", "resume"];
+pub(crate) const NOT_WITH_SOLUTION: [&str; 7] =
+    ["shots", "until", "tolerance", "report", "trace", "save", "resume"];
 
 /// Saving a solve and resuming one (`solve`, `render`, `view`).
 #[derive(Args, Clone, Default)]
@@ -158,17 +158,17 @@ pub(crate) fn load_solution(
 }
 
 pub(crate) fn solve(scene_path: &Path, args: &SolveArgs, saved: &SolutionArgs) -> Result<()> {
-    if let Some(r) = &args.report {
-        check_writable(r)?;
-    }
+    args.check_outputs()?;
     let prepared = saved.prepare(args, scene_path)?;
     let gpu = miprad::session::open_gpu(&args.device.desc())?;
     let bar = progress_bar(prepared.settings.shots);
     let mut session = saved.start(&gpu, &prepared)?;
+    args.trace_session(&mut session);
     session.run(shot_progress(&bar))?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    args.write_trace(&session, &gpu.name)?;
     let solution = saved.capture(&session);
     let solved = session.finish()?;
     let report = &solved.report;
@@ -194,8 +194,8 @@ mod tests {
         let cli = Cli::command();
         let solve = cli.find_subcommand("solve").expect("a solve subcommand");
         let free = [
-            "scene", "shots", "until", "tolerance", "report", "validate", "device", "save",
-            "resume",
+            "scene", "shots", "until", "tolerance", "report", "trace", "validate", "device",
+            "save", "resume",
         ];
         for a in solve.get_arguments() {
             let id = a.get_id().as_str();

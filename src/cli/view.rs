@@ -6,7 +6,6 @@ use super::solve::{load_solution, SolutionArgs, NOT_WITH_SOLUTION, SHAPING};
 use anyhow::{anyhow, bail, Result};
 use clap::Args;
 use glam::{DQuat, DVec3};
-use miprad::output::check_writable;
 use miprad::radiosity::hierarchy::Hierarchy;
 use miprad::render::{check_output_path, tone_map, write_image, RenderSettings, Renderer};
 use miprad::scene::{Camera, Scene};
@@ -65,9 +64,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
             );
         }
     }
-    if let Some(r) = &args.solve.report {
-        check_writable(r)?;
-    }
+    args.solve.check_outputs()?;
     if !args.image.exposure.is_finite() {
         bail!(
             "invalid setting --exposure: {} must be finite",
@@ -120,7 +117,11 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         ),
         Loaded::Solve(prepared) => (
             &prepared.scene,
-            Source::Solving(args.saved.start(&gpu, prepared)?),
+            Source::Solving({
+                let mut session = args.saved.start(&gpu, prepared)?;
+                args.solve.trace_session(&mut session);
+                session
+            }),
         ),
     };
     let solving = matches!(source, Source::Solving(_));
@@ -163,6 +164,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         app.source.unshot_fraction()
     );
     if let Source::Solving(session) = &app.source {
+        args.solve.write_trace(session, &gpu.name)?;
         if let Some(path) = &args.solve.report {
             session.report().write(path)?;
             println!("report written to {}", path.display());

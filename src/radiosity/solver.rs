@@ -245,6 +245,24 @@ pub struct ShotRecord {
     pub closure_scale: f64,
 }
 
+/// Where one shot's time went, for a timeline ([`Solver::enable_trace`]): seconds from the
+/// solver's creation to the shot's start, then each stage's duration in the order they run.
+/// `render_s` is the CPU's wait for the hemicube (record, submit, fence, map); `raster_s` and
+/// `readback_s` are the GPU's timestamps inside it.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct ShotTrace {
+    pub start_s: f64,
+    /// The shooter choice, its delayed push-pull included (`push_pull_s` of it).
+    pub select_s: f64,
+    pub push_pull_s: f64,
+    pub cull_s: f64,
+    pub render_s: f64,
+    pub raster_s: f64,
+    pub readback_s: f64,
+    pub decode_s: f64,
+    pub update_s: f64,
+}
+
 /// The progressive solver.
 pub struct Solver<'s, H: Hemicube> {
     pub scene: &'s Scene,
@@ -264,6 +282,9 @@ pub struct Solver<'s, H: Hemicube> {
     sent_returned: [Rgb; 2],
     /// Why the solve stopped, once it has.
     stopped: Option<StopReason>,
+    /// Per-shot timelines, when enabled ([`Solver::enable_trace`]), and the clock they start on.
+    trace: Option<Vec<ShotTrace>>,
+    epoch: Instant,
     pub times: StageTimes,
     pub history: Vec<ShotRecord>,
     pub left_out: LeftOutCounts,
@@ -306,6 +327,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             total_area,
             sent_returned: [[0.0; 3]; 2],
             stopped: None,
+            trace: None,
+            epoch: Instant::now(),
             scene,
             decoder,
             hierarchy,
@@ -454,6 +477,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let poly = &self.scene.polygons[shooter.polygon];
         let shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
         let leave_out = self.settings.hierarchy.leave_out;
+        let cull_start = Instant::now();
         let culling = if leave_out {
             let t = Instant::now();
             let c = Culling::for_shot(self.scene, &shot, self.plane_eps);
@@ -474,10 +498,14 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         } else {
             None
         };
+        let cull_s = cull_start.elapsed().as_secs_f64();
+        let render_start = Instant::now();
         let readback = match &culling {
             Some(c) => self.hemicube.render_culled(&shot, c)?,
             None => self.hemicube.render(&shot)?,
         };
+        let render_s = render_start.elapsed().as_secs_f64();
+        let (raster_s, readback_s) = (readback.timing.raster_s, readback.timing.readback_s);
         self.times.raster += readback.timing.raster_s;
         self.times.readback += readback.timing.readback_s;
         self.times.wait += readback.timing.wait_s;
@@ -494,7 +522,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             occlusion,
             &mut self.links,
         );
-        self.times.decode += t.elapsed().as_secs_f64();
+        let decode_s = t.elapsed().as_secs_f64();
+        self.times.decode += decode_s;
 
         let t = Instant::now();
         // What the shooter sends: its unshot radiosity, plus, per channel, what the
@@ -602,8 +631,22 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
-        self.times.update += t.elapsed().as_secs_f64();
+        let update_s = t.elapsed().as_secs_f64();
+        self.times.update += update_s;
         self.times.total += start.elapsed().as_secs_f64();
+        if let Some(trace) = &mut self.trace {
+            trace.push(ShotTrace {
+                start_s: start.duration_since(self.epoch).as_secs_f64(),
+                select_s,
+                push_pull_s: pp,
+                cull_s,
+                render_s,
+                raster_s,
+                readback_s,
+                decode_s,
+                update_s,
+            });
+        }
 
         let record = ShotRecord {
             index: self.history.len(),
@@ -642,6 +685,16 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let s = t.elapsed().as_secs_f64();
         self.times.push_pull += s;
         self.times.total += s;
+    }
+
+    /// Records a [`ShotTrace`] for every shot from now on (a few clock reads per shot).
+    pub fn enable_trace(&mut self) {
+        self.trace.get_or_insert_with(Vec::new);
+    }
+
+    /// The recorded timelines (empty unless [`Solver::enable_trace`] was called).
+    pub fn trace(&self) -> &[ShotTrace] {
+        self.trace.as_deref().unwrap_or(&[])
     }
 
     /// The hemicube pass the solver renders with.
