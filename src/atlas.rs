@@ -203,5 +203,4 @@ mod tests {
         assert_eq!(a.tiles[0].level, 8);
         assert!(Atlas::new(&[0; 5], 4, 2).is_err());
     }
-
 }

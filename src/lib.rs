@@ -20,10 +20,10 @@ pub mod output;
 pub mod radiosity;
 pub mod reference;
 pub mod render;
-pub mod session;
-pub mod trace;
-pub mod solution;
 pub mod scene;
+pub mod session;
+pub mod solution;
+pub mod trace;
 pub mod vk;
 
 pub use error::{Error, Result, Setting};

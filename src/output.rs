@@ -80,7 +80,11 @@ mod tests {
         let missing = d.join("no/such/dir/a.json");
         let e = check_writable(&missing).unwrap_err().to_string();
         assert!(e.contains("does not exist"), "{e}");
-        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "probe left behind");
+        assert_eq!(
+            std::fs::read_dir(&d).unwrap().count(),
+            0,
+            "probe left behind"
+        );
     }
 
     #[test]
@@ -96,7 +100,10 @@ mod tests {
             Err(Error::Io { path, .. }) => assert_eq!(path, q),
             other => panic!("expected an Io error, got {other:?}"),
         }
-        let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("x.bin")]);
     }
 }

@@ -16,16 +16,15 @@
 //! white keeps its ratio to the others (and a test can predict each byte); the light and
 //! anything brighter than `2^-EV` saturate to white.
 
-use crate::error::{Error, Result, Setting};
-use crate::radiosity::hierarchy::Hierarchy;
-use crate::output::write_atomic;
-use crate::scene::{Camera, Rgb, Scene};
 use crate::atlas::{Atlas, MAX_ATLAS_SIDE, MAX_ATLAS_TEXELS};
+use crate::error::{Error, Result, Setting};
+use crate::output::write_atomic;
+use crate::radiosity::hierarchy::Hierarchy;
+use crate::scene::{Camera, Rgb, Scene};
 use crate::vk::view::{ViewTiming, VkView};
 use crate::vk::Gpu;
 use glam::{DMat4, DVec3, DVec4};
 use std::path::Path;
-
 
 /// What to render.
 #[derive(Clone, Debug)]
@@ -101,7 +100,10 @@ pub fn camera_frame(c: &Camera) -> Result<(DVec3, DVec3, DVec3)> {
     let finite =
         c.eye.is_finite() && c.target.is_finite() && c.up.is_finite() && c.fov_y_deg.is_finite();
     if !finite {
-        return Err(Error::setting(Setting::Camera, format!("{c:?} is not finite")));
+        return Err(Error::setting(
+            Setting::Camera,
+            format!("{c:?} is not finite"),
+        ));
     }
     if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {
         return Err(Error::setting(
@@ -195,10 +197,10 @@ impl Renderer {
         }
         if hierarchy.polygon_count() != scene.polygons.len() {
             return Err(Error::Mismatch(format!(
-                    "the hierarchy has {} polygons, the scene {}",
-                    hierarchy.polygon_count(),
-                    scene.polygons.len()
-                )));
+                "the hierarchy has {} polygons, the scene {}",
+                hierarchy.polygon_count(),
+                scene.polygons.len()
+            )));
         }
         if let Some(a) = s.ambient {
             if !a.iter().all(|v| v.is_finite() && *v >= 0.0) {

@@ -81,15 +81,39 @@ mod tests {
         let events = back["traceEvents"].as_array().unwrap();
         let spans: Vec<&Value> = events.iter().filter(|e| e["ph"] == "X").collect();
         assert_eq!(spans.len(), 3 * 8);
-        for name in ["select", "push-pull", "cull", "render (record, submit, wait)", "raster", "readback", "decode", "update"] {
-            assert_eq!(spans.iter().filter(|e| e["name"] == name).count(), 3, "{name}");
+        for name in [
+            "select",
+            "push-pull",
+            "cull",
+            "render (record, submit, wait)",
+            "raster",
+            "readback",
+            "decode",
+            "update",
+        ] {
+            assert_eq!(
+                spans.iter().filter(|e| e["name"] == name).count(),
+                3,
+                "{name}"
+            );
         }
         // The CPU stages of a shot follow each other; the GPU spans lie inside the render span.
         for shot in 0..3 {
-            let of = |n: &str| spans.iter().find(|e| e["name"] == n && e["args"]["shot"] == shot).unwrap();
+            let of = |n: &str| {
+                spans
+                    .iter()
+                    .find(|e| e["name"] == n && e["args"]["shot"] == shot)
+                    .unwrap()
+            };
             let end = |e: &Value| e["ts"].as_f64().unwrap() + e["dur"].as_f64().unwrap();
             let ts = |e: &Value| e["ts"].as_f64().unwrap();
-            let order = ["select", "cull", "render (record, submit, wait)", "decode", "update"];
+            let order = [
+                "select",
+                "cull",
+                "render (record, submit, wait)",
+                "decode",
+                "update",
+            ];
             for w in order.windows(2) {
                 assert!((end(of(w[0])) - ts(of(w[1]))).abs() < 1e-6, "{w:?}");
             }

@@ -51,9 +51,18 @@ fn solve_checked(
         let r = r.clone();
         let sent = r.sent[0].abs();
         let off = (r.sent[0] - r.received[0] - r.escaped[0]).abs();
-        assert!(off <= 1e-9 * sent, "shot {}: closure off by {off} of {sent}", r.index);
+        assert!(
+            off <= 1e-9 * sent,
+            "shot {}: closure off by {off} of {sent}",
+            r.index
+        );
         // Inside a closed box nothing escapes.
-        assert!(r.escaped[0].abs() <= 1e-9 * sent, "shot {}: escaped {}", r.index, r.escaped[0]);
+        assert!(
+            r.escaped[0].abs() <= 1e-9 * sent,
+            "shot {}: escaped {}",
+            r.index,
+            r.escaped[0]
+        );
         let after = session.solver.hierarchy.total_power_exact()[0];
         let took = after - before;
         assert!(
@@ -134,7 +143,10 @@ fn with_no_flags_the_error_estimate_holds() {
     eprintln!("| no flags | {shots} shots | face error {err:.3e} | estimate {estimate:.3e} |");
     assert_eq!(report.stop.reason, Some(StopReason::Converged));
     assert!(estimate <= 0.01);
-    assert!(err <= estimate, "face error {err} above the estimate {estimate}");
+    assert!(
+        err <= estimate,
+        "face error {err} above the estimate {estimate}"
+    );
 }
 
 // An open corridor (floor, walls and ceiling of a 20 x 2 x 2.5 tube, open at both ends, lit by
@@ -144,10 +156,30 @@ fn with_no_flags_the_error_estimate_holds() {
 fn auto_does_not_relax_an_open_corridor() {
     let (l, w, h) = (20.0, 2.0, 2.5);
     let mut polys = vec![
-        quad([[0., 0., 0.], [l, 0., 0.], [l, w, 0.], [0., w, 0.]], 0.5, 0.0, 0),
-        quad([[0., 0., h], [0., w, h], [l, w, h], [l, 0., h]], 0.5, 0.0, 1),
-        quad([[0., 0., 0.], [0., 0., h], [l, 0., h], [l, 0., 0.]], 0.5, 0.0, 2),
-        quad([[0., w, 0.], [l, w, 0.], [l, w, h], [0., w, h]], 0.5, 0.0, 3),
+        quad(
+            [[0., 0., 0.], [l, 0., 0.], [l, w, 0.], [0., w, 0.]],
+            0.5,
+            0.0,
+            0,
+        ),
+        quad(
+            [[0., 0., h], [0., w, h], [l, w, h], [l, 0., h]],
+            0.5,
+            0.0,
+            1,
+        ),
+        quad(
+            [[0., 0., 0.], [0., 0., h], [l, 0., h], [l, 0., 0.]],
+            0.5,
+            0.0,
+            2,
+        ),
+        quad(
+            [[0., w, 0.], [l, w, 0.], [l, w, h], [0., w, h]],
+            0.5,
+            0.0,
+            3,
+        ),
     ];
     let z = h - 0.01;
     polys.push(quad(
@@ -168,7 +200,10 @@ fn auto_does_not_relax_an_open_corridor() {
     assert_clean(&gpu);
     let mu = solved.report.stop.return_fraction;
     let omega = solved.report.relax_omega.expect("auto reports omega");
-    eprintln!("| corridor | return fraction {:.3} | omega {:?} |", mu[0], omega);
+    eprintln!(
+        "| corridor | return fraction {:.3} | omega {:?} |",
+        mu[0], omega
+    );
     assert!(mu.iter().all(|&m| m < 0.85), "{mu:?}");
     assert_eq!(omega, [1.0; 3]);
     assert!(solved.report.stop.max_closure_error < 1e-9);

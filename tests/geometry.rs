@@ -129,7 +129,10 @@ fn thin_strips_along_a_contact_edge() {
             assert!(rel.abs() < 2e-2, "W {w} H {h}: {b} vs {exact}");
         }
         // Measured with closure: +5.0e-4 and -1.5e-3 at the default patch size.
-        assert!((closed / exact - 1.0).abs() < 2e-2, "W {w} H {h} closed: {closed} vs {exact}");
+        assert!(
+            (closed / exact - 1.0).abs() < 2e-2,
+            "W {w} H {h} closed: {closed} vs {exact}"
+        );
     }
     assert_clean(&gpu);
 }
@@ -259,8 +262,14 @@ fn a_long_floor_kept_whole_matches_its_own_midpoint_rule() {
         // Closure (the default) lifts the contact row to what the pixels saw: measured
         // +9.6e-5 of C-14 at L 20, against the midpoint rule's -6.7 %.
         let closed = receiver_b(&gpu, &scene, &s);
-        eprintln!("| grazing, kept whole, L {l}, with closure | {exact:.7} | {closed:.7} ({:+.2e}) |", closed / exact - 1.0);
-        assert!((closed / exact - 1.0).abs() < 1e-2, "L {l} closed: {closed} vs {exact}");
+        eprintln!(
+            "| grazing, kept whole, L {l}, with closure | {exact:.7} | {closed:.7} ({:+.2e}) |",
+            closed / exact - 1.0
+        );
+        assert!(
+            (closed / exact - 1.0).abs() < 1e-2,
+            "L {l} closed: {closed} vs {exact}"
+        );
         s.closure = false;
         let b = receiver_b(&gpu, &scene, &s);
         let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();

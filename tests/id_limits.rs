@@ -117,8 +117,13 @@ fn id_limits_are_clear_errors() {
     let e = err.to_string();
     eprintln!("| max level 13 | clear error | {e} | | |");
     assert!(
-        matches!(err, miprad::Error::Setting { setting: miprad::Setting::MaxLevel, .. })
-            && e.contains("13")
+        matches!(
+            err,
+            miprad::Error::Setting {
+                setting: miprad::Setting::MaxLevel,
+                ..
+            }
+        ) && e.contains("13")
             && e.contains("12"),
         "{e}"
     );
@@ -151,8 +156,13 @@ fn id_limits_are_clear_errors() {
         t.elapsed().as_secs_f64() * 1e3
     );
     assert!(
-        matches!(err, miprad::Error::Setting { setting: miprad::Setting::PatchSize, .. })
-            && e.contains(&MAX_NODES.to_string()),
+        matches!(
+            err,
+            miprad::Error::Setting {
+                setting: miprad::Setting::PatchSize,
+                ..
+            }
+        ) && e.contains(&MAX_NODES.to_string()),
         "{e}"
     );
     assert!(largest < MAX_NODES * 80 / 100, "allocated {largest} bytes");

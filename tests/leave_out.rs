@@ -20,9 +20,13 @@ fn solve_both(
     let gpu = gpu();
     let mut s = SolveSettings::for_scene(scene);
     s.shots = Some(shots);
-    let with = miprad::session::solve(&gpu, scene, &s, |_| {}).unwrap().report;
+    let with = miprad::session::solve(&gpu, scene, &s, |_| {})
+        .unwrap()
+        .report;
     s.hierarchy.leave_out = false;
-    let without = miprad::session::solve(&gpu, scene, &s, |_| {}).unwrap().report;
+    let without = miprad::session::solve(&gpu, scene, &s, |_| {})
+        .unwrap()
+        .report;
     assert_eq!(with.scene.texture_levels, without.scene.texture_levels);
     assert_clean(&gpu);
     (with, without)

@@ -471,7 +471,9 @@ fn cornell_box_loads_with_objects_camera_and_orientation() {
     }
     assert_eq!(scene.warnings.len(), 1, "{:?}", scene.warnings);
     assert!(
-        scene.warnings[0].message.contains(&format!("cornell.obj:{left_line}:")),
+        scene.warnings[0]
+            .message
+            .contains(&format!("cornell.obj:{left_line}:")),
         "{:?}",
         scene.warnings
     );
@@ -522,7 +524,10 @@ fn slightly_non_planar_quad_is_repaired_with_a_warning() {
     let scene = load_ok("repair", obj);
     assert_eq!(scene.polygons.len(), 1);
     assert_eq!(scene.warnings.len(), 1);
-    assert!(scene.warnings[0].message.contains("s.obj:7:") && scene.warnings[0].message.contains("non-planar"));
+    assert!(
+        scene.warnings[0].message.contains("s.obj:7:")
+            && scene.warnings[0].message.contains("non-planar")
+    );
     let p = &scene.polygons[0];
     for c in &p.corners {
         assert!((*c - p.corners[0]).dot(p.normal).abs() < 1e-15);
@@ -541,7 +546,8 @@ fn non_convex_quad_is_split_with_a_warning() {
     let area: f64 = scene.polygons.iter().map(|p| p.area).sum();
     assert!((area - 1.0).abs() < 1e-12, "{area}");
     assert!(
-        scene.warnings[0].message.contains("s.obj:7:") && scene.warnings[0].message.contains("non-convex quad")
+        scene.warnings[0].message.contains("s.obj:7:")
+            && scene.warnings[0].message.contains("non-convex quad")
     );
 }
 
@@ -710,7 +716,9 @@ f 1 2 3 4\nf 5 6 7 8\nf 9 10 2 1\nf 4 3 2 1\n";
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}/{name}.obj"));
         let s = load(&path).unwrap();
         assert!(
-            !s.warnings.iter().any(|w| w.kind == WarningKind::CoplanarOverlap),
+            !s.warnings
+                .iter()
+                .any(|w| w.kind == WarningKind::CoplanarOverlap),
             "{name}: {:?}",
             s.warnings
         );

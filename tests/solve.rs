@@ -7,10 +7,10 @@ use common::*;
 use miprad::radiosity::decode::Variant;
 use miprad::radiosity::formfactor::{closed_form, point_to_polygon};
 use miprad::radiosity::hemicube::Hemicube;
-use miprad::session::Session;
 use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
+use miprad::session::Session;
 
 fn receiver_mean(scene: &Scene, settings: &SolveSettings) -> f64 {
     let gpu = gpu();

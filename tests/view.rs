@@ -203,18 +203,35 @@ fn view_of_a_saved_solution_matches_render_of_it() {
     let solution = dir.join("cornell.mrad").to_string_lossy().into_owned();
     let scene = cornell();
     let (code, out, err) = miprad([
-        "solve", &scene, "--shots", "8", "--hemicube", "64", "--save", &solution,
+        "solve",
+        &scene,
+        "--shots",
+        "8",
+        "--hemicube",
+        "64",
+        "--save",
+        &solution,
     ]);
     assert_eq!(code, 0, "solve failed:\n{out}\n{err}");
     let shot = dir.join("view.png").to_string_lossy().into_owned();
     let rendered = dir.join("render.png").to_string_lossy().into_owned();
     let size = ["--width", "128", "--height", "128", "--validate"];
-    let mut args = vec!["view", &scene, "--solution", &solution, "--exit-after-shots", "0"];
+    let mut args = vec![
+        "view",
+        &scene,
+        "--solution",
+        &solution,
+        "--exit-after-shots",
+        "0",
+    ];
     args.extend(["--screenshot", &shot]);
     args.extend(size);
     let (code, out, err) = Miprad::new().args(&args).display(Some(&x.display)).output();
     assert_eq!(code, 0, "view failed:\n{out}\n{err}");
-    assert!(out.contains("screenshot after 8 shots") && out.contains("8 shots, unshot"), "{out}");
+    assert!(
+        out.contains("screenshot after 8 shots") && out.contains("8 shots, unshot"),
+        "{out}"
+    );
     let mut args = vec!["render", &scene, "--solution", &solution, "-o", &rendered];
     args.extend(size);
     let (code, out, err) = miprad(&args);
@@ -222,7 +239,10 @@ fn view_of_a_saved_solution_matches_render_of_it() {
     let (view_img, render_img) = (read_png(Path::new(&shot)), read_png(Path::new(&rendered)));
     assert_eq!((view_img.width, view_img.height), (128, 128));
     let (max, differing) = compare(&view_img, &render_img);
-    assert!(max <= 1, "view and render of a solution differ by up to {max} levels ({differing} channels)");
+    assert!(
+        max <= 1,
+        "view and render of a solution differ by up to {max} levels ({differing} channels)"
+    );
 }
 
 #[test]

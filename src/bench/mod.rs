@@ -57,11 +57,7 @@ pub use tables::{
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::reference::{ErrorStats, ReferenceSettings, ReferenceStats};
 #[cfg(doc)]
-use crate::{
-    output::write_atomic,
-    radiosity::solver::Solver,
-    reference,
-};
+use crate::{output::write_atomic, radiosity::solver::Solver, reference};
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -5,14 +5,14 @@ use super::{
     Measured, ReferenceInfo,
 };
 use crate::error::{Error, Result, Setting};
+use crate::output::write_atomic;
 use crate::radiosity::decode::Variant;
 use crate::radiosity::formfactor::AcosMode;
 use crate::radiosity::hierarchy::HierarchySettings;
-use crate::output::write_atomic;
-use crate::session::Session;
 use crate::radiosity::solver::SolveSettings;
 use crate::reference::{self, Reference, ReferenceSettings};
 use crate::scene::Scene;
+use crate::session::Session;
 use crate::vk::Gpu;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -179,7 +179,10 @@ impl BenchSettings {
 
     fn validate(&self) -> Result<()> {
         if self.configs.is_empty() {
-            return Err(Error::setting(Setting::BenchSweep, "the sweep has no configurations"));
+            return Err(Error::setting(
+                Setting::BenchSweep,
+                "the sweep has no configurations",
+            ));
         }
         if self.checkpoints.is_empty()
             || self.checkpoints[0] == 0

@@ -236,7 +236,11 @@ impl SolveArgs {
     }
 
     /// Writes the timeline to `--trace`, if given.
-    pub(crate) fn write_trace(&self, session: &miprad::session::Session, device: &str) -> Result<()> {
+    pub(crate) fn write_trace(
+        &self,
+        session: &miprad::session::Session,
+        device: &str,
+    ) -> Result<()> {
         if let Some(path) = &self.trace {
             let doc = miprad::trace::chrome_trace(session.solver.trace(), device);
             let bytes = serde_json::to_vec(&doc)?;
@@ -297,7 +301,11 @@ impl ImageArgs {
 impl ImageArgs {
     /// The ambient term for an image of `hierarchy` now: the unshot power's, unless
     /// `--no-ambient` (zero once nothing is unshot).
-    pub(crate) fn ambient(&self, scene: &Scene, hierarchy: &miprad::radiosity::hierarchy::Hierarchy) -> Option<miprad::scene::Rgb> {
+    pub(crate) fn ambient(
+        &self,
+        scene: &Scene,
+        hierarchy: &miprad::radiosity::hierarchy::Hierarchy,
+    ) -> Option<miprad::scene::Rgb> {
         (!self.no_ambient).then(|| miprad::render::ambient_term(scene, hierarchy))
     }
 }
@@ -404,7 +412,10 @@ mod tests {
     fn refused(args: &[&str]) -> Setting {
         match settings(args) {
             Err(Error::Setting { setting, .. }) => setting,
-            other => panic!("{args:?}: expected a setting error, got {:?}", other.map(|_| ())),
+            other => panic!(
+                "{args:?}: expected a setting error, got {:?}",
+                other.map(|_| ())
+            ),
         }
     }
 
@@ -422,14 +433,26 @@ mod tests {
 
     #[test]
     fn contradictory_resolutions_are_refused_not_clamped() {
-        assert_eq!(refused(&["--hemicube", "64", "--hemicube-min", "128"]), Setting::MinRes);
+        assert_eq!(
+            refused(&["--hemicube", "64", "--hemicube-min", "128"]),
+            Setting::MinRes
+        );
         // Only the largest given: the default smallest follows it down.
         let s = settings(&["--hemicube", "32"]).unwrap();
         assert_eq!((s.max_res, s.min_res), (32, 32));
         assert_eq!(refused(&["--overshoot", "--relax"]), Setting::Acceleration);
-        assert_eq!(refused(&["--accel", "plain", "--relax"]), Setting::Acceleration);
-        assert_eq!(settings(&["--accel", "relax", "--relax"]).unwrap().accel, Acceleration::Relax);
-        assert_eq!(settings(&["--overshoot"]).unwrap().accel, Acceleration::Overshoot);
+        assert_eq!(
+            refused(&["--accel", "plain", "--relax"]),
+            Setting::Acceleration
+        );
+        assert_eq!(
+            settings(&["--accel", "relax", "--relax"]).unwrap().accel,
+            Acceleration::Relax
+        );
+        assert_eq!(
+            settings(&["--overshoot"]).unwrap().accel,
+            Acceleration::Overshoot
+        );
         assert_eq!(refused(&["--tolerance", "0"]), Setting::Tolerance);
         assert_eq!(refused(&["--shots", "0"]), Setting::Shots);
         assert_eq!(refused(&["--until", "1.5"]), Setting::Until);

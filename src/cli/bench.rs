@@ -2,11 +2,11 @@
 //! the reference's own error, the Pareto table, the comparisons and the paths written.
 
 use super::args::{load, DeviceArgs};
-use miprad::output::check_writable;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use miprad::bench::{self, BenchSettings};
+use miprad::output::check_writable;
 use miprad::radiosity::solver::SolveSettings;
 use std::io::IsTerminal;
 use std::path::PathBuf;

@@ -168,21 +168,44 @@ mod tests {
     #[test]
     fn setting_errors_name_the_flag() {
         let e = anyhow::Error::new(miprad::Error::setting(Setting::MinRes, "too big"));
-        assert_eq!(describe(e.chain().next().unwrap()), "invalid setting --hemicube-min: too big");
+        assert_eq!(
+            describe(e.chain().next().unwrap()),
+            "invalid setting --hemicube-min: too big"
+        );
         // Every flag named exists on some subcommand.
         let cmd = Cli::command();
         let longs: Vec<String> = cmd
             .get_subcommands()
-            .flat_map(|s| s.get_arguments().filter_map(|a| a.get_long()).map(|l| format!("--{l}")).collect::<Vec<_>>())
+            .flat_map(|s| {
+                s.get_arguments()
+                    .filter_map(|a| a.get_long())
+                    .map(|l| format!("--{l}"))
+                    .collect::<Vec<_>>()
+            })
             .collect();
         for s in [
-            Setting::MaxRes, Setting::MinRes, Setting::LodBias, Setting::Until, Setting::Tolerance, Setting::Shots,
-            Setting::Acceleration, Setting::PatchSize, Setting::MaxLevel, Setting::MaxAspect,
-            Setting::ShooterSize, Setting::Camera, Setting::Exposure, Setting::ReferenceLevel,
-            Setting::ReferenceRays, Setting::BenchMaxShots,
+            Setting::MaxRes,
+            Setting::MinRes,
+            Setting::LodBias,
+            Setting::Until,
+            Setting::Tolerance,
+            Setting::Shots,
+            Setting::Acceleration,
+            Setting::PatchSize,
+            Setting::MaxLevel,
+            Setting::MaxAspect,
+            Setting::ShooterSize,
+            Setting::Camera,
+            Setting::Exposure,
+            Setting::ReferenceLevel,
+            Setting::ReferenceRays,
+            Setting::BenchMaxShots,
         ] {
             let f = flag(s);
-            assert!(longs.contains(&f), "{s:?} maps to {f}, which no subcommand has");
+            assert!(
+                longs.contains(&f),
+                "{s:?} maps to {f}, which no subcommand has"
+            );
         }
     }
 
@@ -190,7 +213,9 @@ mod tests {
     /// (`[solve options]` standing for those of `solve`).
     fn readme_options() -> std::collections::BTreeMap<String, std::collections::BTreeSet<String>> {
         let readme = include_str!("../../README.md");
-        let start = readme.find("## Command line").expect("a Command line section");
+        let start = readme
+            .find("## Command line")
+            .expect("a Command line section");
         let mut out = std::collections::BTreeMap::new();
         let mut current: Option<String> = None;
         for line in readme[start..].lines().skip(1) {
@@ -203,8 +228,13 @@ mod tests {
             };
             let body = body.trim_start();
             if let Some(rest) = body.strip_prefix("miprad ") {
-                let name = rest.split_whitespace().next().unwrap_or_default().to_string();
-                out.entry(name.clone()).or_insert_with(std::collections::BTreeSet::new);
+                let name = rest
+                    .split_whitespace()
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                out.entry(name.clone())
+                    .or_insert_with(std::collections::BTreeSet::new);
                 current = Some(name);
             }
             let Some(name) = &current else { continue };
@@ -240,9 +270,16 @@ mod tests {
             let documented = readme
                 .get(&name)
                 .unwrap_or_else(|| panic!("README tour lacks `miprad {name}`"));
-            assert_eq!(documented, &clap, "`miprad {name}`: README (left) vs --help (right)");
+            assert_eq!(
+                documented, &clap,
+                "`miprad {name}`: README (left) vs --help (right)"
+            );
             names.push(name);
         }
-        assert_eq!(readme.len(), names.len(), "README names subcommands clap lacks: {readme:?}");
+        assert_eq!(
+            readme.len(),
+            names.len(),
+            "README names subcommands clap lacks: {readme:?}"
+        );
     }
 }

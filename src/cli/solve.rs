@@ -40,8 +40,15 @@ pub(crate) const SHAPING: [&str; 16] = [
 
 /// What `--solution` (render, view, export) excludes besides [`SHAPING`]: the stop, the
 /// report, and saving or resuming a solve.
-pub(crate) const NOT_WITH_SOLUTION: [&str; 7] =
-    ["shots", "until", "tolerance", "report", "trace", "save", "resume"];
+pub(crate) const NOT_WITH_SOLUTION: [&str; 7] = [
+    "shots",
+    "until",
+    "tolerance",
+    "report",
+    "trace",
+    "save",
+    "resume",
+];
 
 /// Saving a solve and resuming one (`solve`, `render`, `view`).
 #[derive(Args, Clone, Default)]
@@ -194,8 +201,16 @@ mod tests {
         let cli = Cli::command();
         let solve = cli.find_subcommand("solve").expect("a solve subcommand");
         let free = [
-            "scene", "shots", "until", "tolerance", "report", "trace", "validate", "device",
-            "save", "resume",
+            "scene",
+            "shots",
+            "until",
+            "tolerance",
+            "report",
+            "trace",
+            "validate",
+            "device",
+            "save",
+            "resume",
         ];
         for a in solve.get_arguments() {
             let id = a.get_id().as_str();

@@ -125,7 +125,12 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         ),
     };
     let solving = matches!(source, Source::Solving(_));
-    let renderer = Renderer::new(&gpu, scene, source.hierarchy(), &args.image.render_settings())?;
+    let renderer = Renderer::new(
+        &gpu,
+        scene,
+        source.hierarchy(),
+        &args.image.render_settings(),
+    )?;
     let (lo, hi) = scene.bounds();
     let pivot = if lo.is_finite() && hi.is_finite() {
         0.5 * (lo + hi)
@@ -359,10 +364,7 @@ impl ViewApp<'_> {
             return Ok(());
         };
         renderer.set_camera(camera)?;
-        let ambient = self
-            .args
-            .image
-            .ambient(self.scene, self.source.hierarchy());
+        let ambient = self.args.image.ambient(self.scene, self.source.hierarchy());
         renderer.set_ambient(ambient);
         let img = renderer.render(self.scene, self.source.hierarchy())?;
         let ev = self.args.image.exposure;
@@ -395,7 +397,9 @@ impl ViewApp<'_> {
     fn turn(&mut self) -> Result<bool> {
         let shots = self.source.shots();
         let limit = self.args.exit_after_shots;
-        if let (true, false, Source::Solving(session)) = (self.solving, self.dirty, &mut self.source) {
+        if let (true, false, Source::Solving(session)) =
+            (self.solving, self.dirty, &mut self.source)
+        {
             if session.solver.done() {
                 self.solving = false;
                 self.dirty = true;

@@ -25,7 +25,7 @@ use crate::radiosity::node::NodeId;
 use crate::scene::Scene;
 use std::collections::HashMap;
 
-/// Which form factor a link uses (METHOD.md section 5).
+/// Which form factor a link uses (docs/method.md, section 1.5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {

@@ -88,11 +88,7 @@ pub trait Hemicube {
     /// Renders the five faces at the shot's centre and returns the pixels.
     fn render(&mut self, shot: &Shot) -> Result<Readback<'_>>;
     /// Renders only `culling`'s polygons into its faces (the other faces stay empty).
-    fn render_culled(
-        &mut self,
-        shot: &Shot,
-        culling: &Culling,
-    ) -> Result<Readback<'_>>;
+    fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>>;
     /// Largest resolution this hemicube can render.
     fn max_res(&self) -> u32;
 }

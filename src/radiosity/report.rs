@@ -186,11 +186,7 @@ impl Report {
                 reason: solver.stop_reason(),
                 error_estimate: solver.error_estimate(),
                 return_fraction: solver.return_fraction(),
-                max_closure_error: solver
-                    .history
-                    .iter()
-                    .map(closure_error)
-                    .fold(0.0, f64::max),
+                max_closure_error: solver.history.iter().map(closure_error).fold(0.0, f64::max),
             },
             relax_omega: matches!(
                 solver.settings.accel,
@@ -230,9 +226,12 @@ impl Report {
 
     /// The solve's own warnings, not the scene's (printed after the solve).
     pub fn solve_warnings(&self) -> impl Iterator<Item = &Warning> {
-        self.warnings
-            .iter()
-            .filter(|w| matches!(w.kind, WarningKind::NoLightReached | WarningKind::Unconverged))
+        self.warnings.iter().filter(|w| {
+            matches!(
+                w.kind,
+                WarningKind::NoLightReached | WarningKind::Unconverged
+            )
+        })
     }
 
     /// The left-out entry of `kind`, if leave-out was on.

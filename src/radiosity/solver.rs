@@ -157,12 +157,18 @@ impl SolveSettings {
         }
         if let Some(u) = self.until {
             if !(u.is_finite() && (0.0..1.0).contains(&u)) {
-                return Err(Error::setting(Setting::Until, format!("{u} must be in [0, 1)")));
+                return Err(Error::setting(
+                    Setting::Until,
+                    format!("{u} must be in [0, 1)"),
+                ));
             }
         }
         if let Some(t) = self.tolerance {
             if !(t.is_finite() && t > 0.0 && t < 1.0) {
-                return Err(Error::setting(Setting::Tolerance, format!("{t} must be in (0, 1)")));
+                return Err(Error::setting(
+                    Setting::Tolerance,
+                    format!("{t} must be in (0, 1)"),
+                ));
             }
         }
         if self.shots == Some(0) {
@@ -573,7 +579,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // A black receiver only absorbs: its pixels say how much (leave-out keeps it as one
         // root node, whose centre's analytic value stands for nothing).
         let black = |p: usize| self.scene.polygons[p].reflectance == [0.0; 3];
-        let ff = |l: &Link| if black(l.polygon) { l.pixel_ff } else { l.form_factor };
+        let ff = |l: &Link| {
+            if black(l.polygon) {
+                l.pixel_ff
+            } else {
+                l.form_factor
+            }
+        };
         let link_sum: f64 = self
             .links
             .iter()

@@ -382,7 +382,11 @@ fn greedy_choice_shoots_the_highest_unshot_power_first() {
 fn partial_view(rows: u32, ff: f32) -> FakeHemicube<'static> {
     FakeHemicube::from_fn(R, move |shot: &Shot| {
         let mut g = Grid::new(shot.res);
-        g.fill(0..shot.res, 0..rows, pixel(1 - shot.polygon, NodeId::ROOT, ff));
+        g.fill(
+            0..shot.res,
+            0..rows,
+            pixel(1 - shot.polygon, NodeId::ROOT, ff),
+        );
         g
     })
 }
@@ -416,8 +420,9 @@ fn closure_delivers_the_larger_of_links_and_coverage_and_keeps_the_balance() {
         s.shots = Some(4);
         let (mut solver, _) = make_solver(&scene, s, partial_view(rows, ff as f32));
         for _ in 0..4 {
-            let before: Vec<Rgb> =
-                (0..2).map(|p| solver.hierarchy.unpushed(p, NodeId::ROOT)).collect();
+            let before: Vec<Rgb> = (0..2)
+                .map(|p| solver.hierarchy.unpushed(p, NodeId::ROOT))
+                .collect();
             let r = solver.step().unwrap().unwrap().clone();
             let receiver = 1 - r.polygon;
             let got = solver.hierarchy.unpushed(receiver, NodeId::ROOT);
@@ -425,17 +430,27 @@ fn closure_delivers_the_larger_of_links_and_coverage_and_keeps_the_balance() {
             for k in 0..3 {
                 // What the receiver's pending radiosity rose by, as incident power (unit area).
                 let incident = (got[k] - before[receiver][k]) / rho_r[k];
-                assert!(close(incident, r.received[k], 1e-12), "{incident} vs {}", r.received[k]);
+                assert!(
+                    close(incident, r.received[k], 1e-12),
+                    "{incident} vs {}",
+                    r.received[k]
+                );
                 assert!(close(r.received[k], delivered * r.sent[k], 1e-6), "ff {ff}");
                 if closure {
-                    assert!((r.sent[k] - r.received[k] - r.escaped[k]).abs() <= 1e-9 * r.sent[k].abs());
+                    assert!(
+                        (r.sent[k] - r.received[k] - r.escaped[k]).abs() <= 1e-9 * r.sent[k].abs()
+                    );
                     assert!(r.escaped[k] <= (1.0 - covered) * r.sent[k] + 1e-12);
                 } else {
                     // Escaped: the pixels that saw nothing, independently of the links.
                     assert!(close(r.escaped[k], (1.0 - covered) * r.sent[k], 1e-12));
                 }
             }
-            assert!(close(r.closure_scale, delivered / ff, 1e-6), "ff {ff}: {}", r.closure_scale);
+            assert!(
+                close(r.closure_scale, delivered / ff, 1e-6),
+                "ff {ff}: {}",
+                r.closure_scale
+            );
         }
     }
 }
@@ -495,6 +510,10 @@ fn auto_relaxes_stiff_scenes_and_overshoots_the_others() {
         } else {
             db + rho * unshot / 2.0 / (1.0 - rho)
         };
-        assert!(close(r.sent[0], expected, 1e-12), "rho {rho}: sent {} vs {expected}", r.sent[0]);
+        assert!(
+            close(r.sent[0], expected, 1e-12),
+            "rho {rho}: sent {} vs {expected}",
+            r.sent[0]
+        );
     }
 }

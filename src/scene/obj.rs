@@ -176,11 +176,14 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
         )));
     }
     if overlaps.len() > MAX_OVERLAP_WARNINGS {
-        warnings.push(Warning::new(WarningKind::CoplanarOverlap, format!(
-            "{}: {} more pairs of coplanar overlapping faces",
-            path.display(),
-            overlaps.len() - MAX_OVERLAP_WARNINGS
-        )));
+        warnings.push(Warning::new(
+            WarningKind::CoplanarOverlap,
+            format!(
+                "{}: {} more pairs of coplanar overlapping faces",
+                path.display(),
+                overlaps.len() - MAX_OVERLAP_WARNINGS
+            ),
+        ));
     }
 
     if !polygons.iter().any(Polygon::is_emitter) {
@@ -646,10 +649,13 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
             for p in &mut pts {
                 *p -= (*p - centroid).dot(normal) * normal;
             }
-            warnings.push(Warning::new(WarningKind::NonPlanarFace, format!(
-                "slightly non-planar face (a corner {off:.3e} off its plane, {dev:.2e} of its \
+            warnings.push(Warning::new(
+                WarningKind::NonPlanarFace,
+                format!(
+                    "slightly non-planar face (a corner {off:.3e} off its plane, {dev:.2e} of its \
                  size): corners projected onto the best-fit plane"
-            )));
+                ),
+            ));
         }
     }
 
@@ -676,10 +682,13 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
         .collect();
     if !straight.is_empty() {
         let names: Vec<String> = straight.iter().map(|i| (i + 1).to_string()).collect();
-        warnings.push(Warning::new(WarningKind::StraightCorner, format!(
-            "corner(s) {} lie on a straight edge and were dropped",
-            names.join(", ")
-        )));
+        warnings.push(Warning::new(
+            WarningKind::StraightCorner,
+            format!(
+                "corner(s) {} lie on a straight edge and were dropped",
+                names.join(", ")
+            ),
+        ));
         pts = pts
             .into_iter()
             .enumerate()
@@ -700,11 +709,14 @@ fn build_face(ids: &[usize], pts: &[DVec3]) -> std::result::Result<Built, String
     let pieces = match (m, reflex.as_slice()) {
         (3 | 4, []) => vec![pts],
         (4, &[r]) => {
-            warnings.push(Warning::new(WarningKind::NonConvexQuad, format!(
-                "non-convex quad (corner {} is reflex): split into two triangles along the \
+            warnings.push(Warning::new(
+                WarningKind::NonConvexQuad,
+                format!(
+                    "non-convex quad (corner {} is reflex): split into two triangles along the \
                  diagonal through it",
-                r + 1
-            )));
+                    r + 1
+                ),
+            ));
             let c = |k: usize| pts[(r + k) % 4];
             vec![vec![c(0), c(1), c(2)], vec![c(2), c(3), c(0)]]
         }

@@ -262,9 +262,15 @@ mod tests {
         let words = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
         // SAFETY: viewing f32s as bytes.
         let bytes: &[u8] = unsafe { std::slice::from_raw_parts(words.as_ptr().cast(), 32) };
-        assert_eq!(as_rgba32f(bytes, 2).unwrap(), &[[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]);
+        assert_eq!(
+            as_rgba32f(bytes, 2).unwrap(),
+            &[[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]
+        );
         assert_eq!(as_rgba32f(bytes, 1).unwrap().len(), 1);
         assert!(matches!(as_rgba32f(bytes, 3), Err(Error::Mismatch(_))));
-        assert!(matches!(as_rgba32f(&bytes[1..], 1), Err(Error::Mismatch(_))));
+        assert!(matches!(
+            as_rgba32f(&bytes[1..], 1),
+            Err(Error::Mismatch(_))
+        ));
     }
 }

@@ -21,8 +21,8 @@ use super::target::{read_rgba32f, ColorDepthTarget, TargetDesc};
 use super::timer::Timer;
 use super::transfer::{color_region, upload_image_levels, ImageUse};
 use super::Gpu;
-use crate::error::{Error, Result};
 use crate::atlas::Atlas;
+use crate::error::{Error, Result};
 use crate::scene::Scene;
 use ash::vk;
 use glam::{DVec3, Mat4};
@@ -110,10 +110,10 @@ impl VkView {
         }
         if atlas.tiles.len() != scene.polygons.len() {
             return Err(Error::Mismatch(format!(
-                    "{} atlas tiles for {} polygons",
-                    atlas.tiles.len(),
-                    scene.polygons.len()
-                )));
+                "{} atlas tiles for {} polygons",
+                atlas.tiles.len(),
+                scene.polygons.len()
+            )));
         }
         let mesh = Mesh::new(gpu, "view vertices", scene, origin)?;
         let mut polys: Vec<PolyGpu> = scene

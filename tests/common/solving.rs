@@ -7,8 +7,8 @@ use miprad::radiosity::hierarchy::Hierarchy;
 use miprad::radiosity::node::NodeId;
 use miprad::radiosity::report::Report;
 use miprad::radiosity::solver::SolveSettings;
-use miprad::session::Session;
 use miprad::scene::Scene;
+use miprad::session::Session;
 use miprad::vk::Gpu;
 
 pub fn settings(scene: &Scene, variant: Variant) -> SolveSettings {
