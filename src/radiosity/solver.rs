@@ -277,6 +277,8 @@ pub struct Solver<'s, H: Hemicube> {
     hemicube: H,
     decoder: Decoder,
     links: Vec<Link>,
+    /// The node area of each of `links` (reused between shots).
+    link_areas: Vec<f64>,
     reference_power: Option<f64>,
     emitted: f64,
     /// Area-weighted mean reflectance and total area, for the ambient estimate.
@@ -341,6 +343,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             settings,
             hemicube,
             links: Vec::new(),
+            link_areas: Vec::new(),
             reference_power: None,
             emitted,
             times: StageTimes::default(),
@@ -537,7 +540,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let mut db = shooter.unshot;
         let mut residual = [0.0; 3];
         let omega = self.relaxation();
-        let unshot = self.hierarchy.unshot_power();
+        // The scene's unshot power (O(polygons)), only for a shot that overshoots.
+        let mut unshot: Option<Rgb> = None;
         let rho_i = self.scene.polygons[shooter.polygon].reflectance;
         for k in 0..3 {
             // Only a shooter with positive unshot radiosity shoots ahead: a negative one is
@@ -560,8 +564,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 // Overshooting: the shooter's share rho_i * U of the ambient unshot radiosity
                 // U = sum(A dB) / sum(A) / (1 - mean rho) (Cohen et al. 1988), so the
                 // interreflection that would come back is sent at once.
-                let ambient =
-                    unshot[k] / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
+                let u = unshot.get_or_insert_with(|| self.hierarchy.unshot_power())[k];
+                let ambient = u / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
                 rho_i[k] * ambient.max(0.0)
             };
             db[k] += extra;
@@ -586,11 +590,19 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 l.form_factor
             }
         };
+        // Each link's node area, looked up once for the sum and the update.
+        self.link_areas.clear();
+        self.link_areas.extend(
+            self.links
+                .iter()
+                .map(|l| self.hierarchy.area(l.polygon, l.node)),
+        );
         let link_sum: f64 = self
             .links
             .iter()
-            .filter(|l| ff(l) > 0.0)
-            .map(|l| self.hierarchy.area(l.polygon, l.node) * ff(l))
+            .zip(&self.link_areas)
+            .filter(|(l, _)| ff(l) > 0.0)
+            .map(|(l, &a)| a * ff(l))
             .sum();
         let covered = decode.covered.clamp(0.0, 1.0);
         let linked = link_sum / a_s;
@@ -609,13 +621,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         };
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
-        for link in &self.links {
+        for (link, &a) in self.links.iter().zip(&self.link_areas) {
             let rho = self.scene.polygons[link.polygon].reflectance;
             if rho == [0.0; 3] {
                 // Absorbed: counted as received, nothing to update.
                 let f = ff(link);
                 if f > 0.0 {
-                    received_ff += self.hierarchy.area(link.polygon, link.node) * f * scale;
+                    received_ff += a * f * scale;
                     if leave_out {
                         self.left_out.updates_skipped += 1;
                     }
@@ -626,7 +638,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 continue;
             }
             let f = link.form_factor * scale;
-            let a = self.hierarchy.area(link.polygon, link.node);
             received_ff += a * f;
             for k in 0..3 {
                 returned[k] += rho[k] * a * f;
