@@ -85,20 +85,18 @@ fn solve_checked(
     (err, solved.report.shots, solved.report)
 }
 
-// rho 0.9 and 0.99 at depths 2 and 4 and LOD biases 0.5 and 1.5 (bias 0 at depth 2), to an
-// error estimate of 1e-4 (`--tolerance 1e-4`): every face within 0.3 % of E / (1 - rho) (the
-// remaining unshot power alone allows 1e-4; what is left is the form factors' lack of
-// reciprocity, which moves power between faces but not out of the box). At bias 0 and depth 4
-// nodes that fall between pixel centres are never linked and receive nothing (closure keeps
-// the power, but gives it to their neighbours): 3.5 % measured, a known limit of bias 0.
+// rho 0.9 and 0.99 at depths 2 and 4 and LOD biases 0, 0.5 and 1.5, to an error estimate of
+// 1e-4 (`--tolerance 1e-4`): every face within 0.3 % of E / (1 - rho) (the remaining unshot
+// power alone allows 1e-4; what is left is the form factors' lack of reciprocity, which moves
+// power between faces but not out of the box). At bias 0 and depth 4 texels are smaller than
+// pixels in places: the decode links the nodes that fall between pixel centres (before, they
+// received nothing: 3.5 % low), and what is left is one edge row of two faces about 2 % low
+// (0.79 % on the face mean, measured): within 1 %.
 #[test]
 fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
     for rho in [0.9, 0.99] {
         for depth in [2u8, 4] {
             for bias in [0.0f32, 0.5, 1.5] {
-                if depth > 2 && bias == 0.0 {
-                    continue;
-                }
                 let scene = stiff(rho);
                 let mut s = coarse(&scene, depth, bias);
                 s.tolerance = Some(1e-4);
@@ -108,7 +106,8 @@ fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
                     err, report.stop.error_estimate[0]
                 );
                 assert_eq!(report.stop.reason, Some(StopReason::Converged));
-                assert!(err < 3e-3, "rho {rho} depth {depth} bias {bias}: {err}");
+                let bound = if depth > 2 && bias == 0.0 { 1e-2 } else { 3e-3 };
+                assert!(err < bound, "rho {rho} depth {depth} bias {bias}: {err}");
             }
         }
     }

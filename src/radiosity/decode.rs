@@ -9,8 +9,13 @@
 //!   keep their links and the coarse node's pixels go to the rest of its area ("finest wins";
 //!   a first "coarsest wins" version let a far, coarse node stand for the near floor under a
 //!   light: tests/lights.rs `a_light_close_over_a_huge_floor`);
+//! - a node that falls between pixel centres is still linked: when a seen node's same-level
+//!   neighbour faces the shooter, nothing of it was seen, and the pixel its centre projects to
+//!   shows its own polygon, it was visible but sampled by no pixel centre (its texels are
+//!   smaller than pixels where the mip choice rounds down, as at LOD bias 0); it gets a
+//!   link with the analytic value of its centre (the f64 twin) and counts as seen ("gaps");
 //! - a node is partially occluded when a same-level neighbour in its polygon faces the shooter
-//!   but neither it, nor an ancestor, nor a descendant was seen.
+//!   but neither it, nor an ancestor, nor a descendant was seen (a gap counts as seen).
 //!
 //! Scratch arrays are dense over the hierarchy's nodes and reset by an epoch stamp, so a shot
 //! costs O(pixels + seen nodes x depth), never O(nodes).
@@ -18,7 +23,7 @@
 use crate::error::{try_vec, Result};
 use crate::radiosity::formfactor::{point_to_polygon, point_to_polygon_table, AcosMode, AcosTable};
 use crate::radiosity::hemicube::{
-    delta_form_factors, fill_delta_form_factors, pixel_count, Readback, Shot,
+    delta_form_factors, fill_delta_form_factors, pixel_count, pixel_of_direction, Readback, Shot,
 };
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
@@ -87,7 +92,8 @@ pub struct DecodeStats {
     pub nodes_seen: usize,
     /// Seen nodes that also had a seen descendant, split into fill-ins ("finest wins").
     pub merged: usize,
-    /// Sub-nodes linked to carry a split node's pixels (analytic value from the f64 twin).
+    /// Links whose analytic value comes from the f64 twin: sub-nodes linked to carry a split
+    /// node's pixels, and gaps (visible nodes between pixel centres, the module doc).
     pub fill_ins: usize,
     /// Links estimated partially occluded.
     pub partial: usize,
@@ -118,8 +124,12 @@ pub struct Decoder {
     pixel_sum: Vec<f64>,
     analytic: Vec<f32>,
     seen: Vec<(usize, NodeId, usize)>,
+    /// Stamped on the gaps: seen by their neighbours' pixels, not their own.
+    gap_stamp: Vec<u32>,
     /// The acos table for fill-ins when the shader uses it (`--acos table`).
     acos_table: Option<AcosTable>,
+    /// Whether gaps are linked (on by default; off reproduces the paper's decode).
+    gaps: bool,
 }
 
 impl Decoder {
@@ -134,7 +144,9 @@ impl Decoder {
             pixel_sum: try_vec(n, 0.0, "decode scratch")?,
             analytic: try_vec(n, 0.0, "decode scratch")?,
             seen: Vec::new(),
+            gap_stamp: try_vec(n, 0, "decode scratch")?,
             acos_table: None,
+            gaps: true,
         })
     }
 
@@ -152,6 +164,11 @@ impl Decoder {
     /// Fill-ins take their analytic value with the same angles as the shader.
     pub fn set_acos(&mut self, mode: AcosMode) {
         self.acos_table = (mode == AcosMode::Table).then(AcosTable::paper);
+    }
+
+    /// Links the gaps, visible nodes between pixel centres (the module doc), or not.
+    pub fn set_gaps(&mut self, on: bool) {
+        self.gaps = on;
     }
 
     /// Decodes one read-back into `links` (cleared first).
@@ -186,6 +203,7 @@ impl Decoder {
         if self.epoch == 0 {
             self.seen_stamp.fill(0);
             self.cover_stamp.fill(0);
+            self.gap_stamp.fill(0);
             self.epoch = 1;
         }
         let epoch = self.epoch;
@@ -254,6 +272,9 @@ impl Decoder {
                 a = parent;
             }
         }
+        if self.gaps && variant != Variant::Hemicube {
+            stats.fill_ins += self.link_gaps(readback, shot, hierarchy, scene);
+        }
 
         // A split node may be covered wholly by seen descendants, leaving it no fill-in: its
         // pixels then go to those descendants (by area), coarse to fine, before any link is
@@ -296,7 +317,9 @@ impl Decoder {
         let mut fill = Vec::new();
         for i in 0..self.seen.len() {
             let (poly, node, g) = self.seen[i];
-            let partial = occlusion
+            let gap = self.gap_stamp[g] == epoch;
+            let partial = !gap
+                && occlusion
                 && variant.needs_occlusion()
                 && self.partially_occluded(poly, node, shot, hierarchy, scene);
             if partial {
@@ -320,7 +343,7 @@ impl Decoder {
                     pixel_ff,
                     analytic_ff,
                     partial,
-                    fill_in: false,
+                    fill_in: gap,
                 });
                 continue;
             }
@@ -374,6 +397,75 @@ impl Decoder {
             }
         }
         stats
+    }
+
+    /// Links the gaps (module doc): untouched same-level neighbours of the seen nodes that face
+    /// the shooter and whose centres' pixels show their own polygon. Each becomes a seen node
+    /// with no pixels and the f64 twin's analytic value at its centre; their ancestors are
+    /// covered. Returns how many. One pass: a gap found does not look for further gaps.
+    fn link_gaps(
+        &mut self,
+        readback: &Readback<'_>,
+        shot: &Shot,
+        h: &Hierarchy,
+        scene: &Scene,
+    ) -> usize {
+        let epoch = self.epoch;
+        let width = 3 * readback.res as usize;
+        let mut found = 0;
+        for i in 0..self.seen.len() {
+            let (poly, node, _) = self.seen[i];
+            if node.level == 0 {
+                continue;
+            }
+            let polygon = &scene.polygons[poly];
+            let n = 1i64 << node.level;
+            let (x, y) = (i64::from(node.x), i64::from(node.y));
+            for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= n || ny >= n {
+                    continue;
+                }
+                let m = NodeId::new(node.level, nx as u32, ny as u32);
+                let gm = h.global_index(poly, m);
+                if h.area_at(gm) <= 0.0 || self.touched(poly, m, h) {
+                    continue;
+                }
+                let c = m.centre(polygon);
+                let facing = (c - shot.centre).dot(shot.normal) > 0.0
+                    && polygon.normal.dot(shot.centre - c) > 0.0;
+                if !facing {
+                    continue;
+                }
+                let Some((px, py)) = pixel_of_direction(shot, c - shot.centre) else {
+                    continue;
+                };
+                let shown = readback.pixels[py as usize * width + px as usize][0];
+                if whole(shown) != Some(poly as u32 + 1) {
+                    continue; // another polygon, or nothing, is in front of it: occluded
+                }
+                let analytic = match &self.acos_table {
+                    None => point_to_polygon(c, polygon.normal, &shot.corners),
+                    Some(t) => point_to_polygon_table(c, polygon.normal, &shot.corners, t),
+                };
+                self.seen_stamp[gm] = epoch;
+                self.gap_stamp[gm] = epoch;
+                self.pixel_sum[gm] = 0.0;
+                self.analytic[gm] = analytic as f32;
+                self.seen.push((poly, m, gm));
+                let mut a = m;
+                while let Some(parent) = a.parent() {
+                    let ga = h.global_index(poly, parent);
+                    if self.cover_stamp[ga] == epoch {
+                        break;
+                    }
+                    self.cover_stamp[ga] = epoch;
+                    a = parent;
+                }
+                found += 1;
+            }
+        }
+        found
     }
 
     /// A same-level neighbour faces the shooter and nothing of it was seen.

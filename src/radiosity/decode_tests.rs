@@ -6,7 +6,7 @@
 use super::*;
 use crate::radiosity::fake::{pixel, Grid};
 use crate::radiosity::formfactor::closed_form::element_to_corner_rectangle;
-use crate::radiosity::hemicube::viewport;
+use crate::radiosity::hemicube::{pixel_of_direction, viewport};
 use crate::radiosity::hierarchy::HierarchySettings;
 use crate::scene::Polygon;
 use glam::DVec3;
@@ -117,7 +117,10 @@ impl Setup {
         variant: Variant,
         occlusion: bool,
     ) -> (Vec<Link>, DecodeStats) {
+        // The painted pictures are not projections of the scene, so a node's centre may fall
+        // into another node's pixels: gaps off (their own test paints a true projection).
         let mut decoder = Decoder::new(&self.hierarchy).unwrap();
+        decoder.set_gaps(false);
         let mut links = Vec::new();
         let stats = decoder.decode_with(
             &grid.readback(),
@@ -669,4 +672,104 @@ fn a_shot_forgets_the_nodes_of_the_shots_before_even_across_the_epoch_wrap() {
     decoder.epoch = u32::MAX;
     check(run(&mut decoder, &second));
     assert_eq!(decoder.epoch, 1);
+}
+
+/// The emitter's root shot of the receiver (polygon 1) as a rasteriser would see it: a fine
+/// grid of points on the receiver, each painting the pixel its direction falls in with the
+/// level-2 node that holds it, except that the points of `hidden` paint `instead` (its
+/// neighbour's pixel, as when the node falls between pixel centres, or another polygon's).
+fn projected_receiver(s: &Setup, hidden: NodeId, instead: [f32; 4]) -> Grid {
+    let shot = s.shot(0, NodeId::ROOT);
+    let mut grid = Grid::new(R);
+    let n = 256;
+    for j in 0..n {
+        for i in 0..n {
+            let (u, v) = ((i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64);
+            let p = DVec3::new(u, v, 0.0);
+            let leaf = node(2, (u * 4.0) as u32, (v * 4.0) as u32);
+            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
+                continue;
+            };
+            let value = if leaf == hidden {
+                instead
+            } else {
+                pixel(1, leaf, under_emitter_ff(u, v) as f32)
+            };
+            grid.set(x, y, value);
+        }
+    }
+    grid
+}
+
+#[test]
+fn a_visible_node_between_pixel_centres_is_linked_with_its_analytic_value() {
+    let s = Setup::parallel();
+    let gap = node(2, 1, 1);
+    // Its area shows its neighbour (2, 2, 1): no pixel centre fell on it.
+    let grid = projected_receiver(&s, gap, pixel(1, node(2, 2, 1), 0.1));
+    let shot = s.shot(0, NodeId::ROOT);
+    let decode = |gaps: bool, variant: Variant| {
+        let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+        decoder.set_gaps(gaps);
+        let mut links = Vec::new();
+        let stats = decoder.decode_with(
+            &grid.readback(),
+            &shot,
+            &s.hierarchy,
+            &s.scene,
+            variant,
+            true,
+            &mut links,
+        );
+        (links, stats)
+    };
+    for variant in [Variant::Analytic, Variant::Hybrid, Variant::HybridClamp] {
+        let (links, stats) = decode(true, variant);
+        assert_eq!(links.len(), 16, "{variant:?}");
+        let l = link(&links, 1, gap);
+        // Its centre (0.375, 0.375) under the unit emitter: B-3 four times.
+        let exact = under_emitter_ff(0.375, 0.375);
+        assert!(
+            close(l.analytic_ff, exact, 1e-6),
+            "{} vs {exact}",
+            l.analytic_ff
+        );
+        assert_eq!(l.form_factor, l.analytic_ff);
+        assert_eq!(l.pixel_ff, 0.0);
+        assert!(l.fill_in && !l.partial);
+        assert_eq!((stats.fill_ins, stats.partial), (1, 0));
+        // Nothing else is partial: the gap counts as seen.
+        assert!(links.iter().all(|l| !l.partial));
+    }
+    // Off (the paper's decode), or pixel counting: no link, and the neighbours are partial
+    // under the hybrid rule.
+    let (links, _) = decode(false, Variant::Hybrid);
+    assert_eq!(links.len(), 15);
+    assert!(link(&links, 1, node(2, 2, 1)).partial);
+    let (links, _) = decode(true, Variant::Hemicube);
+    assert_eq!(links.len(), 15);
+}
+
+#[test]
+fn a_node_hidden_behind_another_polygon_is_no_gap() {
+    let s = Setup::parallel();
+    let hidden = node(2, 1, 1);
+    // Its area shows the black square (polygon 2): something is in front of it.
+    let grid = projected_receiver(&s, hidden, pixel(2, NodeId::ROOT, 0.1));
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    let mut links = Vec::new();
+    let stats = decoder.decode(
+        &grid.readback(),
+        &s.shot(0, NodeId::ROOT),
+        &s.hierarchy,
+        &s.scene,
+        Variant::HybridClamp,
+        &mut links,
+    );
+    assert!(links.iter().all(|l| l.node != hidden || l.polygon != 1));
+    assert_eq!(stats.fill_ins, 0);
+    // Its four neighbours are partially occluded.
+    for n in [node(2, 0, 1), node(2, 2, 1), node(2, 1, 0), node(2, 1, 2)] {
+        assert!(link(&links, 1, n).partial, "{n:?}");
+    }
 }

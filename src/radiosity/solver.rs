@@ -330,6 +330,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         }
         let mut decoder = Decoder::new(&hierarchy)?;
         decoder.set_acos(settings.acos);
+        decoder.set_gaps(settings.closure);
         Ok(Solver {
             mean_reflectance,
             total_area,
@@ -457,17 +458,35 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// 20 m corridor lit by a strip: 672 against 458 at omega 1.11).
     pub const STIFF: f64 = 0.85;
 
-    /// The hemicube resolution for a shooter of `power`: R^2 grows with power so that every
-    /// link carries about the same energy; R = max_res for the strongest shooter seen so far.
+    /// The hemicube resolution for a shooter of `power`: `R^2` grows with power so that every
+    /// link carries about the same energy, `R = max_res` for the first (strongest) shooter,
+    /// times `sqrt(min(1, (1 - mu) / (1 - MU_OPEN)))` with `mu` the measured return fraction
+    /// (channels summed). A pixel's error matters in proportion to the share of the answer
+    /// its shot carries, and in a scene that returns `mu` of every shot the direct part is
+    /// about `1 - mu` of the answer: a closed box at rho 0.99 builds its answer from
+    /// thousands of shots each of which carries 1/100 of what a light's shot in an open room
+    /// does. Scenes that return at most `MU_OPEN` keep the plain power rule.
     fn resolution(&mut self, power: f64) -> u32 {
         let reference = *self.reference_power.get_or_insert(power);
-        let r = f64::from(self.settings.max_res) * (power / reference).sqrt();
+        let [sent, returned] = self.sent_returned;
+        let (sent, returned): (f64, f64) = (sent.iter().sum(), returned.iter().sum());
+        let mu = if sent > 0.0 {
+            (returned / sent).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let share = ((1.0 - mu) / (1.0 - Self::MU_OPEN)).min(1.0);
+        let r = f64::from(self.settings.max_res) * (power / reference * share).sqrt();
         let r = r.clamp(
             f64::from(self.settings.min_res),
             f64::from(self.settings.max_res),
         );
         ((r / 2.0).round() as u32 * 2).clamp(self.settings.min_res, self.settings.max_res)
     }
+
+    /// The return fraction up to which [`Solver::resolution`] is the plain power rule: a
+    /// room that sends back half of what it is shot.
+    pub const MU_OPEN: f64 = 0.5;
 
     /// One shot; `None` when no unshot power is left.
     pub fn step(&mut self) -> Result<Option<&ShotRecord>> {
