@@ -115,7 +115,7 @@ pub(crate) struct SolveArgs {
     /// The same as --accel relax.
     #[arg(long)]
     pub relax: bool,
-    /// No energy closure: each shot's form factors as computed, losing what no pixel links (the paper's method).
+    /// No energy closure: each shot's form factors as computed, losing what no pixel links, and no link for nodes between pixel centres (the paper's method).
     #[arg(long)]
     pub no_closure: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
