@@ -39,12 +39,16 @@
 //! - `tables`: the Pareto fronts ([`pareto_front`]) and the text outputs: [`csv`], the Markdown
 //!   tables ([`pareto_table`], [`comparisons`], [`markdown`]).
 //! - `plot`: `error_vs_time.svg` ([`svg`]).
+//! - `budget`: the error budget, each discretisation knob refined alone ([`budget`],
+//!   [`budget_table`]).
 
+mod budget;
 mod error;
 mod plot;
 mod sweep;
 mod tables;
 
+pub use budget::{budget, budget_table, observed_order, BudgetRow};
 pub use error::{lit_error, solution_error, LitError, LIT_FRACTION};
 pub use plot::svg;
 pub use sweep::{

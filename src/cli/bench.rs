@@ -42,6 +42,11 @@ pub(crate) struct BenchArgs {
         "Cut quads longer than A times their width before solving, as `solve` does (0: keep whole) [default: {}]",
         miprad::radiosity::hierarchy::HierarchySettings::DEFAULT_MAX_ASPECT))]
     pub max_aspect: Option<f64>,
+    /// The error budget instead of the sweep: the default settings, then each of
+    /// --shooter-size, --patch-size, --hemicube and --lod-bias alone one step coarser and two
+    /// finer, each to --until; prints the table with the observed orders and writes budget.md.
+    #[arg(long)]
+    pub budget: bool,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -59,7 +64,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     check_writable(&args.out.join("results.csv"))?;
     let cache = args.cache.clone().unwrap_or_else(|| args.out.clone());
     let mut settings = BenchSettings::new(&scene, args.quick, args.out.clone(), cache);
-    settings.hierarchy = Some(base.hierarchy);
+    settings.hierarchy = Some(base.hierarchy.clone());
     if let Some(l) = args.reference_level {
         settings.reference.level = l;
     }
@@ -73,6 +78,9 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         settings.until = u;
     }
     let gpu = miprad::session::open_gpu(&args.device.desc())?;
+    if args.budget {
+        return budget(&gpu, &scene, &base, &settings);
+    }
     eprintln!(
         "{} configurations on {}; reference level {}, {} rays (computed once, then cached in {})",
         settings.configs.len(),
@@ -120,5 +128,46 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     for p in &summary.written {
         println!("written: {}", p.display());
     }
+    Ok(())
+}
+
+/// `--budget`: the reference, then the budget's solves; the table to stdout and budget.md.
+fn budget(
+    gpu: &miprad::vk::Gpu,
+    scene: &miprad::scene::Scene,
+    base: &SolveSettings,
+    settings: &BenchSettings,
+) -> Result<()> {
+    let path = settings.out_dir.join("budget.md");
+    check_writable(&path)?;
+    eprintln!(
+        "error budget on {}; reference level {}, {} rays (cached in {})",
+        gpu.name,
+        settings.reference.level,
+        settings.reference.rays,
+        settings.cache_dir.display()
+    );
+    let reference =
+        miprad::reference::solve_cached(scene, &settings.reference, &settings.cache_dir)?;
+    let cap = settings.checkpoints.last().copied().unwrap_or(4096);
+    let rows = bench::budget(
+        gpu,
+        scene,
+        base,
+        &reference,
+        &[-1, 1, 2],
+        settings.until,
+        cap,
+        |done, total| eprintln!("budget: {done}/{total} solves"),
+    )?;
+    miprad::session::check_validation(gpu)?;
+    let table = bench::budget_table(&rows, reference.error_estimate);
+    let text = format!(
+        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), against the reference (level {}, {} rays); RMS over the lit patches, largest lit patch, RMS over all patches; order: log2 of the lit error's fall per halving.\n\n{table}",
+        scene.name, settings.until, settings.reference.level, settings.reference.rays
+    );
+    print!("{table}");
+    miprad::output::write_atomic(&path, text.as_bytes())?;
+    println!("written: {}", path.display());
     Ok(())
 }

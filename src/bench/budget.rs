@@ -1,0 +1,261 @@
+//! The error budget behind `miprad bench --budget`: where a solve's error lives. The default
+//! settings are solved once, then each discretisation knob is moved alone, finer (and one step
+//! coarser, to see the trend), the others at their defaults, every solve to the same stop; each
+//! row records the error against the reference ([`solution_error`], [`lit_error`]), the time
+//! and the shots. For each knob the observed order between successive halvings is
+//! `log2(e(h) / e(h / 2))`: about 1 or 2 while that source dominates, about 0 once another
+//! source (or the reference's own error) is the floor.
+//!
+//! The knobs: the shooter size (`--shooter-size`, how finely an area light or a bright wall is
+//! shot), the receiver patch size (`--patch-size`, the leaves), the hemicube resolution
+//! (`--hemicube` with `--hemicube-min` at a quarter of it, as the defaults are) and the LOD
+//! bias (`--lod-bias`, the level at which receivers are linked: lower is finer).
+
+use super::sweep::measure;
+use crate::error::Result;
+use crate::radiosity::solver::SolveSettings;
+use crate::reference::Reference;
+use crate::scene::Scene;
+use crate::vk::Gpu;
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// One solve of the budget.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BudgetRow {
+    /// The knob's CLI name (`default` for the default row).
+    pub knob: &'static str,
+    /// The knob's value, as the CLI takes it.
+    pub value: f64,
+    /// Halvings finer than the default (negative: coarser).
+    pub step: i32,
+    pub shots: usize,
+    pub time_s: f64,
+    pub unshot_fraction: f64,
+    /// RMS relative error over every reference patch.
+    pub rms_all: f64,
+    /// RMS and largest relative error over the lit reference patches.
+    pub rms_lit: f64,
+    pub max_lit: f64,
+}
+
+/// A knob: its CLI name, its default value in `base`, and how a value is applied. `finer`
+/// multiplies the value for one step finer (1/2 for sizes, 2 for the resolution, -0.5 added
+/// for the bias).
+struct Knob {
+    name: &'static str,
+    get: fn(&SolveSettings) -> f64,
+    set: fn(&mut SolveSettings, f64),
+    step: fn(f64, i32) -> f64,
+}
+
+fn halve(v: f64, steps: i32) -> f64 {
+    v * 0.5f64.powi(steps)
+}
+
+fn knobs() -> [Knob; 4] {
+    [
+        Knob {
+            name: "--shooter-size",
+            get: |s| s.hierarchy.shooter_size,
+            set: |s, v| s.hierarchy.shooter_size = v,
+            step: halve,
+        },
+        Knob {
+            name: "--patch-size",
+            get: |s| s.hierarchy.patch_size,
+            set: |s, v| s.hierarchy.patch_size = v,
+            step: halve,
+        },
+        Knob {
+            name: "--hemicube",
+            get: |s| f64::from(s.max_res),
+            set: |s, v| {
+                s.max_res = v as u32;
+                s.min_res = ((v as u32 / 4).max(8) & !1).min(s.max_res);
+            },
+            step: |v, steps| v * 2f64.powi(steps),
+        },
+        Knob {
+            name: "--lod-bias",
+            get: |s| f64::from(s.lod_bias),
+            set: |s, v| s.lod_bias = v as f32,
+            step: |v, steps| v - 0.5 * f64::from(steps),
+        },
+    ]
+}
+
+/// Solves `base` and each knob moved `steps` (e.g. `[-1, 1, 2]`) halvings from its default, to
+/// unshot `until` of the emitted power or `max_shots`, and measures each against `reference`.
+/// `progress(done, total)` after each solve.
+#[allow(clippy::too_many_arguments)]
+pub fn budget(
+    gpu: &Gpu,
+    scene: &Scene,
+    base: &SolveSettings,
+    reference: &Reference,
+    steps: &[i32],
+    until: f64,
+    max_shots: usize,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<BudgetRow>> {
+    let mut plan: Vec<(&'static str, f64, i32, SolveSettings)> =
+        vec![("default", 0.0, 0, base.clone())];
+    for k in knobs() {
+        let default = (k.get)(base);
+        for &st in steps {
+            let value = (k.step)(default, st);
+            let mut s = base.clone();
+            (k.set)(&mut s, value);
+            if s.validate().is_ok() {
+                plan.push((k.name, value, st, s));
+            }
+        }
+    }
+    let total = plan.len();
+    let mut rows = Vec::with_capacity(total);
+    for (i, (knob, value, step, s)) in plan.into_iter().enumerate() {
+        let m = measure(gpu, scene, &s, reference, &[max_shots], until, true)?;
+        // `measure` always records where the solve stopped.
+        let Some(last) = m.checkpoints.last() else {
+            continue;
+        };
+        let (error, lit) = (&last.error, &last.lit);
+        rows.push(BudgetRow {
+            knob,
+            value: if knob == "default" { 0.0 } else { value },
+            step,
+            shots: last.shots,
+            time_s: last.time_s,
+            unshot_fraction: last.unshot_fraction,
+            rms_all: error.rms_rel_error,
+            rms_lit: lit.rms_rel_error,
+            max_lit: lit.max_rel_error,
+        });
+        progress(i + 1, total);
+    }
+    Ok(rows)
+}
+
+/// `log2(e_coarse / e_fine)`: the observed order of one halving (NaN where undefined).
+pub fn observed_order(e_coarse: f64, e_fine: f64) -> f64 {
+    if e_coarse > 0.0 && e_fine > 0.0 {
+        (e_coarse / e_fine).log2()
+    } else {
+        f64::NAN
+    }
+}
+
+/// The budget as a Markdown table, knob by knob from coarse to fine with the default row in
+/// each, and the observed order of the lit error for each step towards finer.
+pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
+    let mut out = String::new();
+    let default = rows.iter().find(|r| r.knob == "default");
+    let _ = writeln!(
+        out,
+        "| knob | value | shots | time s | RMS lit | max lit | RMS all | order (lit) |"
+    );
+    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- |");
+    if let Some(d) = default {
+        let _ = writeln!(
+            out,
+            "| defaults | - | {} | {:.1} | {:.2} % | {:.0} % | {:.2} % | - |",
+            d.shots,
+            d.time_s,
+            100.0 * d.rms_lit,
+            100.0 * d.max_lit,
+            100.0 * d.rms_all
+        );
+    }
+    let mut names: Vec<&str> = Vec::new();
+    for r in rows {
+        if r.knob != "default" && !names.contains(&r.knob) {
+            names.push(r.knob);
+        }
+    }
+    for name in names {
+        let mut chain: Vec<&BudgetRow> = rows.iter().filter(|r| r.knob == name).collect();
+        if let Some(d) = default {
+            chain.push(d);
+        }
+        chain.sort_by_key(|r| r.step);
+        for (i, r) in chain.iter().enumerate() {
+            let order = if i > 0 {
+                let o = observed_order(chain[i - 1].rms_lit, r.rms_lit);
+                if o.is_finite() {
+                    format!("{o:.2}")
+                } else {
+                    "-".into()
+                }
+            } else {
+                "-".into()
+            };
+            let value = if r.knob == "default" {
+                "(default)".to_string()
+            } else {
+                format!("{:.4}", r.value)
+            };
+            let _ = writeln!(
+                out,
+                "| {name} | {value} | {} | {:.1} | {:.2} % | {:.0} % | {:.2} % | {order} |",
+                r.shots,
+                r.time_s,
+                100.0 * r.rms_lit,
+                100.0 * r.max_lit,
+                100.0 * r.rms_all
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "\nThe reference's own error estimate: {:.2} % RMS (below it no row can be told from \
+         the truth).",
+        100.0 * reference_error
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(knob: &'static str, step: i32, rms_lit: f64) -> BudgetRow {
+        BudgetRow {
+            knob,
+            value: 1.0,
+            step,
+            shots: 1,
+            time_s: 1.0,
+            unshot_fraction: 0.0,
+            rms_all: rms_lit,
+            rms_lit,
+            max_lit: rms_lit,
+        }
+    }
+
+    #[test]
+    fn the_order_of_a_halving_is_the_log2_of_the_error_ratio() {
+        assert_eq!(observed_order(0.08, 0.02), 2.0);
+        assert_eq!(observed_order(0.04, 0.04), 0.0);
+        assert!(observed_order(0.0, 0.01).is_nan());
+    }
+
+    #[test]
+    fn the_table_orders_each_knob_coarse_to_fine_around_the_default() {
+        let rows = vec![
+            row("default", 0, 0.10),
+            row("--shooter-size", 1, 0.05),
+            row("--shooter-size", -1, 0.20),
+            row("--shooter-size", 2, 0.025),
+        ];
+        let t = budget_table(&rows, 0.003);
+        let lines: Vec<&str> = t.lines().filter(|l| l.starts_with("| --shooter")).collect();
+        assert_eq!(lines.len(), 4);
+        // coarse (20 %), default (10 %, order 1), finer (5 %, 1), finer (2.5 %, 1).
+        assert!(lines[0].contains("20.00 %") && lines[0].ends_with("| - |"));
+        assert!(lines[1].contains("(default)") && lines[1].ends_with("| 1.00 |"));
+        assert!(lines[2].contains("5.00 %") && lines[2].ends_with("| 1.00 |"));
+        assert!(lines[3].contains("2.50 %") && lines[3].ends_with("| 1.00 |"));
+        assert!(t.contains("0.30 % RMS"));
+    }
+}
