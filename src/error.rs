@@ -91,6 +91,7 @@ pub enum Setting {
     ReferenceTolerance,
     BenchSweep,
     BenchMaxShots,
+    DifferenceScale,
 }
 
 impl Setting {
@@ -118,6 +119,7 @@ impl Setting {
             Setting::ReferenceTolerance => "reference_tolerance",
             Setting::BenchSweep => "bench_sweep",
             Setting::BenchMaxShots => "bench_max_shots",
+            Setting::DifferenceScale => "difference_scale",
         }
     }
 }

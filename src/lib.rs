@@ -9,11 +9,13 @@
 //!   no Vulkan type; it talks to the GPU through the [`radiosity::Hemicube`] trait.
 //! - [`vk`]: everything `ash`: context, memory, the ID texture, the hemicube pass, timers.
 //! - [`mod@reference`]: an independent CPU solver in `f64` used to measure error.
+//! - [`difference`]: the reference, and a solution's error against it, as images.
 //! - [`solution`]: saved solves (`.mrad` files) to resume, render, view and export.
 //! - [`export`]: the solved mesh as glTF 2.0 binary with per-vertex radiance.
 
 pub mod atlas;
 pub mod bench;
+pub mod difference;
 pub mod error;
 pub mod export;
 pub mod output;

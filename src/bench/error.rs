@@ -36,16 +36,29 @@ pub fn solution_error(scene: &Scene, reference: &Reference, hierarchy: &Hierarch
     reference::compare(scene, reference, |p, node| solution_at(hierarchy, p, node))
 }
 
-/// Error over the lit reference patches (radiosity at least [`LIT_FRACTION`] of the scene's
-/// area-weighted mean, channels averaged), with the relative error of [`reference::compare`]:
-/// `|B_sol - B_ref| / max(B_ref, floor)` per channel, averaged over channels, non-finite as
-/// infinite. `floor` is the one `compare` reported.
-pub fn lit_error(
+/// One reference patch under the lit measure ([`patch_errors`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PatchError {
+    pub area: f64,
+    /// The reference lights it to at least [`LIT_FRACTION`] of the scene's mean: it counts.
+    pub lit: bool,
+    /// `|B_sol - B_ref| / max(B_ref, floor)` per channel, averaged over channels; non-finite
+    /// as infinite. What [`lit_error`] averages.
+    pub rel_error: f64,
+    /// The same without the absolute value: positive where the solution is brighter.
+    pub signed: f64,
+}
+
+/// Every reference patch of every polygon (`[polygon][position]`, as
+/// [`Reference::radiosity`]) under the lit measure: its area, whether it is lit, and its
+/// relative error against the pushed-and-pulled `hierarchy`, with the denominator floor that
+/// [`reference::compare`] reported.
+pub fn patch_errors(
     scene: &Scene,
     reference: &Reference,
     hierarchy: &Hierarchy,
     floor: f64,
-) -> LitError {
+) -> Vec<Vec<PatchError>> {
     let level = reference.level;
     let count = 1u32 << (2 * level);
     let mean3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
@@ -62,25 +75,54 @@ pub fn lit_error(
     } else {
         0.0
     };
-    let (mut sq, mut lit_area, mut max) = (0.0, 0.0, 0.0f64);
-    for (p, poly) in scene.polygons.iter().enumerate() {
-        for pos in 0..count {
-            let node = NodeId::from_position(level, pos);
-            let r = reference.radiosity[p][pos as usize];
-            if mean3(r) < threshold {
-                continue;
-            }
-            let a = node.area(poly);
-            let s = solution_at(hierarchy, p, node);
-            let e = (0..3)
-                .map(|k| (s[k] - r[k]).abs() / r[k].max(floor))
-                .sum::<f64>()
-                / 3.0;
-            let e = if e.is_finite() { e } else { f64::INFINITY };
-            sq += a * e * e;
-            lit_area += a;
-            max = max.max(e);
+    scene
+        .polygons
+        .iter()
+        .enumerate()
+        .map(|(p, poly)| {
+            (0..count)
+                .map(|pos| {
+                    let node = NodeId::from_position(level, pos);
+                    let r = reference.radiosity[p][pos as usize];
+                    let s = solution_at(hierarchy, p, node);
+                    let rel = |k: usize| (s[k] - r[k]) / r[k].max(floor);
+                    let finite = |e: f64| if e.is_finite() { e } else { f64::INFINITY };
+                    let signed = (0..3).map(rel).sum::<f64>() / 3.0;
+                    PatchError {
+                        area: node.area(poly),
+                        lit: mean3(r) >= threshold,
+                        rel_error: finite((0..3).map(|k| rel(k).abs()).sum::<f64>() / 3.0),
+                        signed: if signed.is_nan() { 0.0 } else { signed },
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Error over the lit reference patches (radiosity at least [`LIT_FRACTION`] of the scene's
+/// area-weighted mean, channels averaged), with the relative error of [`reference::compare`]:
+/// `|B_sol - B_ref| / max(B_ref, floor)` per channel, averaged over channels, non-finite as
+/// infinite. `floor` is the one `compare` reported. The area-weighted RMS and the max of
+/// [`patch_errors`] over its lit patches.
+pub fn lit_error(
+    scene: &Scene,
+    reference: &Reference,
+    hierarchy: &Hierarchy,
+    floor: f64,
+) -> LitError {
+    let (mut sq, mut area, mut lit_area, mut max) = (0.0, 0.0, 0.0, 0.0f64);
+    for e in patch_errors(scene, reference, hierarchy, floor)
+        .iter()
+        .flatten()
+    {
+        area += e.area;
+        if !e.lit {
+            continue;
         }
+        sq += e.area * e.rel_error * e.rel_error;
+        lit_area += e.area;
+        max = max.max(e.rel_error);
     }
     LitError {
         rms_rel_error: if lit_area > 0.0 {

@@ -35,7 +35,7 @@
 //! Module map:
 //! - `sweep`: what to sweep ([`Config`], [`BenchSettings`]), one configuration's solve
 //!   ([`measure`]) and the whole sweep with its outputs ([`run`]).
-//! - `error`: the error measures ([`solution_error`], [`lit_error`]).
+//! - `error`: the error measures ([`solution_error`], [`lit_error`], per patch [`patch_errors`]).
 //! - `tables`: the Pareto fronts ([`pareto_front`]) and the text outputs: [`csv`], the Markdown
 //!   tables ([`pareto_table`], [`comparisons`], [`markdown`]).
 //! - `plot`: `error_vs_time.svg` ([`svg`]).
@@ -45,7 +45,7 @@ mod plot;
 mod sweep;
 mod tables;
 
-pub use error::{lit_error, solution_error, LitError, LIT_FRACTION};
+pub use error::{lit_error, patch_errors, solution_error, LitError, PatchError, LIT_FRACTION};
 pub use plot::svg;
 pub use sweep::{
     acos_name, measure, powers_of_two, run, BenchSettings, Config, REFERENCE_PATCH_BUDGET,

@@ -79,6 +79,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::ReferenceLevel => "--reference-level",
         Setting::ReferenceRays => "--reference-rays",
         Setting::BenchMaxShots => "--max-shots",
+        Setting::DifferenceScale => "--difference-scale",
         Setting::MinPowerFraction
         | Setting::Ambient
         | Setting::ReferenceTolerance
@@ -130,9 +131,22 @@ pub(crate) fn main() -> ExitCode {
         }
         Err(e) => {
             // A bad command line is a failure like any other: one line, exit 1.
+            // A first line ending in ':' lists on the indented lines after it (the arguments
+            // required but not given): they join it.
             let text = e.to_string();
-            let first = text.lines().next().unwrap_or("invalid command line");
-            eprintln!("error: {}", first.trim_start_matches("error: "));
+            let mut lines = text.lines();
+            let mut first = lines
+                .next()
+                .unwrap_or("invalid command line")
+                .trim_start_matches("error: ")
+                .to_string();
+            if first.ends_with(':') {
+                for l in lines.take_while(|l| l.starts_with(' ')) {
+                    first.push(' ');
+                    first.push_str(l.trim());
+                }
+            }
+            eprintln!("error: {first}");
             return ExitCode::FAILURE;
         }
     };
@@ -200,6 +214,7 @@ mod tests {
             Setting::ReferenceLevel,
             Setting::ReferenceRays,
             Setting::BenchMaxShots,
+            Setting::DifferenceScale,
         ] {
             let f = flag(s);
             assert!(

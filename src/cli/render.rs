@@ -1,15 +1,22 @@
 //! `miprad render`: solve (or load a saved solution, `--solution`), then render a camera view
 //! to EXR (linear radiance) or PNG (sRGB), optionally every K shots as the solution converges,
 //! or one image per camera of a camera path (`--camera-path`, `--frames`). The device, atlas
-//! and renderer are made once for all images.
+//! and renderer are made once for all images. `--reference` renders the CPU reference instead
+//! of a solve, `--difference FILE` also writes the solve's relative difference to it in false
+//! colour ([`miprad::difference`]); the reference's defaults are the bench's.
 
 use super::args::{parse_camera, print_summary, progress_bar, shot_progress, ImageArgs, SolveArgs};
 use super::solve::{load_solution, SolutionArgs, NOT_WITH_SOLUTION, SHAPING};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
+use miprad::bench::{BenchSettings, REFERENCE_PATCH_BUDGET};
+use miprad::difference::{self, Difference, DEFAULT_FULL_SCALE};
 use miprad::output::write_atomic;
 use miprad::radiosity::hierarchy::Hierarchy;
-use miprad::render::{camera_frame, check_output_path, write_image, Renderer};
+use miprad::reference::{self, Reference, ReferenceSettings};
+use miprad::render::{
+    camera_frame, check_output_path, render_image, write_image, RenderSettings, Renderer,
+};
 use miprad::scene::{Camera, Scene};
 use miprad::vk::Gpu;
 use std::path::{Path, PathBuf};
@@ -43,6 +50,118 @@ pub(crate) struct RenderArgs {
     /// eye, target, up and field of view interpolated linearly between consecutive cameras.
     #[arg(long, value_name = "N", requires = "camera_path")]
     pub frames: Option<usize>,
+    #[command(flatten)]
+    pub reference: ReferenceArgs,
+}
+
+/// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
+/// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
+/// solution. Clap ids.
+pub(crate) const NOT_WITH_REFERENCE: [&str; 24] = [
+    "ff",
+    "hemicube",
+    "hemicube_min",
+    "lod_bias",
+    "max_level",
+    "patch_size",
+    "shooter_size",
+    "acos",
+    "accel",
+    "overshoot",
+    "relax",
+    "no_closure",
+    "no_leave_out",
+    "floor_shader",
+    "no_depth_prepass",
+    "shots",
+    "until",
+    "tolerance",
+    "report",
+    "trace",
+    "save",
+    "resume",
+    "every",
+    "solution",
+];
+
+/// The CPU reference of `--reference` and `--difference`: its level, rays and cache, with the
+/// bench's names and defaults ([`BenchSettings::default_reference`]).
+#[derive(Args, Clone)]
+pub(crate) struct ReferenceArgs {
+    /// Render the CPU reference solution instead of solving (computed, or loaded from --cache),
+    /// through the same renderer; the options that shape or stop a solve do not apply, but
+    /// --max-aspect cuts the scene for it as for a solve.
+    #[arg(long, group = "uses_reference", conflicts_with_all = NOT_WITH_REFERENCE)]
+    pub reference: bool,
+    /// Also write a false-colour image of the solution's relative difference to the CPU
+    /// reference, per reference patch: red where ours is brighter, blue where darker, white where
+    /// equal, full colour at --difference-scale; grey: patches the reference leaves dark, which
+    /// the measure does not count; a colour bar below, from -scale (left) to +scale (right).
+    /// Prints the area-weighted RMS relative difference over the lit patches (the bench's).
+    #[arg(
+        long,
+        value_name = "FILE.png",
+        group = "uses_reference",
+        conflicts_with = "camera_path"
+    )]
+    pub difference: Option<PathBuf>,
+    #[arg(long, value_name = "F", requires = "difference", help = format!(
+        "With --difference: the relative difference shown in full colour [default: {} (20 %)]",
+        DEFAULT_FULL_SCALE))]
+    pub difference_scale: Option<f64>,
+    #[arg(long, value_name = "L", requires = "uses_reference", help = format!(
+        "Reference subdivision level of every polygon, 4^L patches each [default: the finest up to 4 within {} patches, as the bench's]",
+        REFERENCE_PATCH_BUDGET))]
+    pub reference_level: Option<u8>,
+    #[arg(long, value_name = "N", requires = "uses_reference", help = format!(
+        "Reference visibility rays per patch pair, two independent sets of half each [default: {}, as the bench's]",
+        BenchSettings::default_reference(&miprad::scene::Scene::from_polygons("", Vec::new(), Vec::new()), false).rays))]
+    pub reference_rays: Option<u32>,
+    /// Where the reference is cached (default: the output image's directory).
+    #[arg(long, value_name = "DIR", requires = "uses_reference")]
+    pub cache: Option<PathBuf>,
+}
+
+impl ReferenceArgs {
+    /// The reference's settings for `scene`: the bench's defaults with what the user gave.
+    fn settings(&self, scene: &Scene) -> ReferenceSettings {
+        let mut s = BenchSettings::default_reference(scene, false);
+        if let Some(l) = self.reference_level {
+            s.level = l;
+        }
+        if let Some(r) = self.reference_rays {
+            s.rays = r;
+        }
+        s
+    }
+
+    /// The reference of `scene`, computed or loaded from the cache (`--cache`, else the
+    /// directory of `output`), with a line saying which and what it is.
+    fn solve(&self, scene: &Scene, output: &Path) -> Result<Reference> {
+        let s = self.settings(scene);
+        let dir = match &self.cache {
+            Some(d) => d.clone(),
+            None => output
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+        };
+        let file = reference::cache_path(scene, &s, &dir);
+        let cached = file.exists();
+        let t = std::time::Instant::now();
+        let r = reference::solve_cached(scene, &s, &dir)?;
+        println!(
+            "reference: level {} ({} patches), {} rays per occludable pair, own error estimate {:.2} % RMS; {} in {:.1} s ({})",
+            r.level,
+            r.stats.patches,
+            r.stats.rays_per_pair,
+            100.0 * r.error_estimate,
+            if cached { "loaded" } else { "computed" },
+            t.elapsed().as_secs_f64(),
+            file.display()
+        );
+        Ok(r)
+    }
 }
 
 /// `OUT-0001.png` for `OUT.png` and index 1.
@@ -186,6 +305,15 @@ fn print_timing(renderer: &Renderer, args: &RenderArgs) {
 
 pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     check_output_path(&args.output)?;
+    if let Some(d) = &args.reference.difference {
+        check_output_path(d)?;
+        if d == &args.output {
+            bail!("--difference {} is also the output image", d.display());
+        }
+    }
+    if let Some(f) = args.reference.difference_scale {
+        difference::check_full_scale(f)?;
+    }
     args.solve.check_outputs()?;
     if args.every == Some(0) {
         bail!("invalid setting --every: must be at least 1");
@@ -197,11 +325,19 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
         );
     }
     let cameras = cameras(args)?;
+    if args.reference.reference {
+        return render_reference(args, cameras.as_deref());
+    }
     if let Some(solution) = &args.solution {
         return render_saved(args, solution, cameras.as_deref());
     }
     let prepared = args.saved.prepare(&args.solve, &args.scene)?;
     let scene = &prepared.scene;
+    // The reference before the solve: whatever fails there fails before any output.
+    let reference = match &args.reference.difference {
+        Some(_) => Some(args.reference.solve(scene, &args.output)?),
+        None => None,
+    };
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
     let bar = progress_bar(prepared.settings.shots);
     let mut progress = shot_progress(&bar);
@@ -255,6 +391,17 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
         cameras.as_deref(),
     )?;
     print_timing(&renderer, args);
+    let difference = match &reference {
+        Some(r) => Some(write_difference(
+            &gpu,
+            scene,
+            &hierarchy,
+            r,
+            renderer.camera(),
+            args,
+        )?),
+        None => None,
+    };
 
     if let Some(path) = &args.solve.report {
         // The solve's report plus what the image shows, so a reader knows whether the unshot
@@ -288,6 +435,13 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
                     "ambient": ambient,
                 }),
             );
+            if let (Some(d), Some(path)) = (&difference, &args.reference.difference) {
+                let mut v = serde_json::to_value(d).context("report")?;
+                if let Some(o) = v.as_object_mut() {
+                    o.insert("image".into(), path.display().to_string().into());
+                }
+                obj.insert("difference".into(), v);
+            }
         }
         let bytes = serde_json::to_vec_pretty(&json).context("report")?;
         write_atomic(path, &bytes)?;
@@ -299,12 +453,82 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
 /// `render --solution`: the saved solution's views, without solving.
 fn render_saved(args: &RenderArgs, solution: &Path, cameras: Option<&[Camera]>) -> Result<()> {
     let (scene, hierarchy, _) = load_solution(solution, &args.scene)?;
+    let reference = match &args.reference.difference {
+        Some(_) => Some(args.reference.solve(&scene, &args.output)?),
+        None => None,
+    };
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
     let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings())?;
     renderer.set_ambient(args.image.ambient(&scene, &hierarchy));
     write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
+    if let Some(r) = &reference {
+        write_difference(&gpu, &scene, &hierarchy, r, renderer.camera(), args)?;
+    }
     Ok(())
+}
+
+/// `render --reference`: the CPU reference's views (computed or loaded from its cache) through
+/// the same renderer, without solving. Nothing is unshot, so no ambient term.
+fn render_reference(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()> {
+    let (scene, _) = args.solve.load(&args.scene)?;
+    let reference = args.reference.solve(&scene, &args.output)?;
+    let hierarchy = difference::reference_hierarchy(&scene, &reference)?;
+    let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
+    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings())?;
+    write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
+    print_timing(&renderer, args);
+    Ok(())
+}
+
+/// Writes `--difference`: the false-colour difference of `hierarchy` (pushed) to `reference`
+/// from `camera`, flat patches at exposure 0 with the colour bar below, and prints the measure
+/// it shows.
+fn write_difference(
+    gpu: &Gpu,
+    scene: &Scene,
+    hierarchy: &Hierarchy,
+    reference: &Reference,
+    camera: &Camera,
+    args: &RenderArgs,
+) -> Result<Difference> {
+    let Some(path) = &args.reference.difference else {
+        bail!("no --difference image to write");
+    };
+    let scale = args
+        .reference
+        .difference_scale
+        .unwrap_or(DEFAULT_FULL_SCALE);
+    let (colours, d) = difference::difference(scene, reference, hierarchy, scale)?;
+    let settings = RenderSettings {
+        camera: Some(*camera),
+        show_patches: true,
+        ambient: None,
+        ..args.image.render_settings()
+    };
+    let img = render_image(gpu, scene, &colours, &settings)?;
+    miprad::session::check_validation(gpu)?;
+    write_image(path, &difference::with_colour_bar(&img, scale), 0.0)?;
+    println!(
+        "difference to the reference (level {}): RMS relative difference over lit patches {:.2} % \
+         (max {:.1} %, dark area {:.1} % not counted; over all patches RMS {:.2} %); ours brighter \
+         on {:.0} % of the lit area, darker on {:.0} %",
+        d.reference_level,
+        100.0 * d.lit.rms_rel_error,
+        100.0 * d.lit.max_rel_error,
+        100.0 * d.lit.dark_area_fraction,
+        100.0 * d.all.rms_rel_error,
+        100.0 * d.brighter_fraction,
+        100.0 * d.darker_fraction
+    );
+    println!(
+        "wrote {} (red: ours brighter, blue: darker, full colour at {:.0} %; grey: dark, not counted; bar below: -{:.0} % to +{:.0} %)",
+        path.display(),
+        100.0 * scale,
+        100.0 * scale,
+        100.0 * scale
+    );
+    Ok(d)
 }
 
 #[cfg(test)]
