@@ -500,3 +500,425 @@ fn render_command_refuses_a_bad_output_before_any_work() {
     assert_eq!(files_in(&dir), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// ---- the reference and the difference as images ----
+
+/// Writes `scene` as `dir/STEM.obj` and `.mtl`, one material per polygon, and returns the OBJ.
+fn write_obj(scene: &Scene, dir: &Path, stem: &str) -> PathBuf {
+    let (mut obj, mut mtl) = (format!("mtllib {stem}.mtl\n"), String::new());
+    for (i, p) in scene.polygons.iter().enumerate() {
+        let (r, e) = (p.reflectance, p.emission);
+        mtl += &format!(
+            "newmtl m{i}\nKd {} {} {}\nKe {} {} {}\n",
+            r[0], r[1], r[2], e[0], e[1], e[2]
+        );
+        for c in &p.corners[..p.sides as usize] {
+            obj += &format!("v {} {} {}\n", c.x, c.y, c.z);
+        }
+    }
+    let mut v = 1;
+    for (i, p) in scene.polygons.iter().enumerate() {
+        obj += &format!("o p{i}\nusemtl m{i}\nf");
+        for _ in 0..p.sides {
+            obj += &format!(" {v}");
+            v += 1;
+        }
+        obj += "\n";
+    }
+    std::fs::write(dir.join(format!("{stem}.mtl")), mtl).expect("mtl");
+    let path = dir.join(format!("{stem}.obj"));
+    std::fs::write(&path, obj).expect("obj");
+    path
+}
+
+/// The pixels of an EXR file, row 0 at the top.
+fn read_exr(path: &Path) -> (usize, usize, Vec<[f32; 3]>) {
+    let read = exr::prelude::read_first_rgba_layer_from_file(
+        path,
+        |res, _| (res.width(), vec![[0.0f32; 3]; res.width() * res.height()]),
+        |px: &mut (usize, Vec<[f32; 3]>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+            px.1[pos.y() * px.0 + pos.x()] = [r, g, b];
+        },
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let l = read.layer_data;
+    (l.size.width(), l.size.height(), l.channel_data.pixels.1)
+}
+
+/// The pixels of an 8-bit RGB PNG file.
+fn read_png(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
+    let decoder = png::Decoder::new(
+        std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    );
+    let mut reader = decoder.read_info().expect("png header");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let frame = reader.next_frame(&mut buf).expect("png data");
+    assert_eq!(frame.color_type, png::ColorType::Rgb);
+    let px = buf[..frame.buffer_size()]
+        .chunks(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    (frame.width, frame.height, px)
+}
+
+/// A camera inside the unit-ish box looking into a corner: every pixel sees a wall.
+fn inside_camera() -> String {
+    "0.5,0.6,0.4, 2,2,1.5, 0,0,1, 100".to_string()
+}
+
+// A closed box of uniform reflectance 0.5 and emission 1: the reference's radiosity is
+// E / (1 - rho) = 2 everywhere (its point factors from inside sum to 1 to 1e-15, its solve
+// stops at residual 1e-6), so the linear EXR of `render --reference` is 2 / pi in every pixel
+// and channel. A second run loads the cache the first wrote.
+#[test]
+fn reference_render_of_a_closed_box_is_its_closed_form_radiance() {
+    let dir = temp_dir("reference-box");
+    let obj = write_obj(&closed_box([1.0, 1.2, 0.8], 0.5, 1.0), &dir, "box");
+    let cache = dir.join("cache");
+    let out = dir.join("ref.exr");
+    for (run, word) in [(0, "computed"), (1, "loaded")] {
+        let (code, stdout, stderr) = Miprad::new()
+            .arg("render")
+            .arg(&obj)
+            .arg("--reference")
+            .args(["--reference-level", "2", "--reference-rays", "8"])
+            .arg("--cache")
+            .arg(&cache)
+            .arg("-o")
+            .arg(&out)
+            .args(["--width", "48", "--height", "32", "--validate"])
+            .args(["--camera", &inside_camera()])
+            .output();
+        assert_eq!(code, 0, "run {run}: {stderr}");
+        assert!(
+            stdout.contains("reference: level 2") && stdout.contains(word),
+            "run {run}: {stdout}"
+        );
+    }
+    assert_eq!(files_in(&cache).len(), 1, "one cache file");
+    let (w, h, px) = read_exr(&out);
+    assert_eq!((w, h), (48, 32));
+    let want = 2.0 / std::f64::consts::PI;
+    let worst = px
+        .iter()
+        .flatten()
+        .map(|&v| (f64::from(v) - want).abs() / want)
+        .fold(0.0, f64::max);
+    eprintln!("closed box: worst pixel {worst:.2e} off 2/pi");
+    assert!(worst < 1e-4, "worst pixel {worst:.2e} off 2/pi");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// The reference and a converged solve of a wall emitting over a floor (Howell C-14: the
+// floor's radiosity falls by a factor of ~20 away from the wall, so a patch placed at the
+// wrong (u, v) shows) rendered alike from the same camera agree to a few per cent of the
+// peak; the reference transposed would not.
+#[test]
+fn reference_render_matches_a_converged_solve_render() {
+    let gpu = gpu();
+    let scene = perpendicular_squares(0.5);
+    let dir = temp_dir("reference-vs-solve");
+    let rs = miprad::bench::BenchSettings::default_reference(&scene, true);
+    let reference = miprad::reference::solve_cached(&scene, &rs, &dir).expect("reference");
+    let ref_h = miprad::difference::reference_hierarchy(&scene, &reference).expect("hierarchy");
+    let solved =
+        miprad::session::solve(&gpu, &scene, &SolveSettings::for_scene(&scene), |_| {}).unwrap();
+    let settings = RenderSettings {
+        width: 64,
+        height: 48,
+        camera: Some(Camera {
+            eye: DVec3::new(0.5, 2.2, 1.4),
+            target: DVec3::new(0.5, 0.4, 0.0),
+            up: DVec3::Z,
+            fov_y_deg: 50.0,
+        }),
+        show_patches: true,
+        ambient: None,
+    };
+    let a = render_image(&gpu, &scene, &ref_h, &settings).expect("render reference");
+    let b = render_image(&gpu, &scene, &solved.hierarchy, &settings).expect("render solve");
+    let mut t = reference.clone();
+    for p in &mut t.radiosity {
+        let n = 1usize << reference.level;
+        let orig = p.clone();
+        for y in 0..n {
+            for x in 0..n {
+                p[y * n + x] = orig[x * n + y];
+            }
+        }
+    }
+    let transposed = miprad::difference::reference_hierarchy(&scene, &t).expect("hierarchy");
+    let c = render_image(&gpu, &scene, &transposed, &settings).expect("render transposed");
+    assert_clean(&gpu);
+    let peak = a.radiance.iter().flatten().fold(0.0f32, |m, &v| m.max(v));
+    let mean_diff = |x: &Image, y: &Image| {
+        x.radiance
+            .iter()
+            .flatten()
+            .zip(y.radiance.iter().flatten())
+            .map(|(p, q)| f64::from((p - q).abs()))
+            .sum::<f64>()
+            / (x.radiance.len() * 3) as f64
+            / f64::from(peak)
+    };
+    let (solve_diff, transposed_diff) = (mean_diff(&a, &b), mean_diff(&a, &c));
+    eprintln!(
+        "mean |reference - solve| {solve_diff:.4} of the peak, transposed reference {transposed_diff:.4}"
+    );
+    assert!(
+        solve_diff < 0.004 && transposed_diff > 3.0 * solve_diff,
+        "{solve_diff} {transposed_diff}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// The difference of the reference to itself is neutral (white on every lit patch, grey on the
+// dark ones, RMS 0), and of the reference scaled by 1.1 (0.9) red (blue) at half strength
+// with RMS 0.1 over the lit patches; the wall's part below the emitting floor's plane is dark
+// (grey, not counted).
+#[test]
+fn difference_images_are_neutral_on_the_reference_and_signed_on_a_scaled_one() {
+    use miprad::difference::{difference, reference_hierarchy, srgb_decode, DARK_COLOUR};
+    let gpu = gpu();
+    let scene = wall_crossing_the_horizon();
+    let dir = temp_dir("difference");
+    let rs = miprad::reference::ReferenceSettings {
+        level: 3,
+        rays: 8,
+        ..Default::default()
+    };
+    let reference = miprad::reference::solve_cached(&scene, &rs, &dir).expect("reference");
+    let settings = RenderSettings {
+        width: 64,
+        height: 48,
+        camera: Some(Camera {
+            // From just below the floor's plane: the floor is culled, the whole wall shows.
+            eye: DVec3::new(0.5, 2.5, -0.05),
+            target: DVec3::new(0.5, 0.0, 0.2),
+            up: DVec3::Z,
+            fov_y_deg: 60.0,
+        }),
+        show_patches: true,
+        ambient: None,
+    };
+    let grey = srgb_decode(DARK_COLOUR[0]) as f32;
+    for (k, want) in [
+        (1.0, [1.0f32, 1.0, 1.0]),
+        (1.1, [1.0, 0.5, 0.5]),
+        (0.9, [0.5, 0.5, 1.0]),
+    ] {
+        let mut scaled = reference.clone();
+        for v in scaled.radiosity.iter_mut().flatten().flatten() {
+            *v *= k;
+        }
+        let h = reference_hierarchy(&scene, &scaled).expect("hierarchy");
+        let (colours, d) = difference(&scene, &reference, &h, 0.2).expect("difference");
+        assert!(
+            (d.lit.rms_rel_error - (k - 1.0).abs()).abs() < 1e-9,
+            "x{k}: RMS {}",
+            d.lit.rms_rel_error
+        );
+        assert!(d.lit.dark_area_fraction > 0.05, "{d:?}");
+        let (bright, dark) = if k > 1.0 {
+            (1.0, 0.0)
+        } else if k < 1.0 {
+            (0.0, 1.0)
+        } else {
+            (0.0, 0.0)
+        };
+        assert_eq!((d.brighter_fraction, d.darker_fraction), (bright, dark));
+        let img = render_image(&gpu, &scene, &colours, &settings).expect("render");
+        let want = want.map(|c| srgb_decode(f64::from(c)) as f32);
+        let (mut lit, mut grey_px) = (0, 0);
+        for p in &img.radiance {
+            let near = |c: [f32; 3]| (0..3).all(|i| (p[i] - c[i]).abs() < 1e-5);
+            if near(want) {
+                lit += 1;
+            } else if near([grey; 3]) {
+                grey_px += 1;
+            } else {
+                assert_eq!(
+                    *p, [0.0; 3],
+                    "x{k}: a pixel neither {want:?}, grey nor background"
+                );
+            }
+        }
+        eprintln!("x{k}: {lit} lit pixels, {grey_px} grey");
+        assert!(lit > 100 && grey_px > 30, "x{k}: {lit} lit, {grey_px} grey");
+    }
+    assert_clean(&gpu);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The percentage after `key` in `text` (`... key 12.34 % ...`).
+fn percent_after(text: &str, key: &str) -> f64 {
+    let at = text
+        .find(key)
+        .unwrap_or_else(|| panic!("no {key:?} in {text}"))
+        + key.len();
+    text[at..]
+        .split_whitespace()
+        .next()
+        .and_then(|w| w.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {key:?} in {text}"))
+}
+
+// One shot delivers only the light's direct part, so the solve is darker than the reference on
+// the lit patches: the command says so, the image is mostly blue, its bar runs blue to red,
+// and the report holds the RMS the command printed.
+#[test]
+fn render_difference_of_one_shot_is_darker_than_the_reference() {
+    let dir = temp_dir("cli-difference");
+    let scene = cornell_or_temp(&dir);
+    let (out, diff, report) = (
+        dir.join("ours.png"),
+        dir.join("diff.png"),
+        dir.join("r.json"),
+    );
+    let (code, stdout, stderr) = Miprad::new()
+        .arg("render")
+        .arg(&scene)
+        .arg("-o")
+        .arg(&out)
+        .arg("--difference")
+        .arg(&diff)
+        .args(["--reference-level", "2", "--reference-rays", "8"])
+        .arg("--cache")
+        .arg(dir.join("cache"))
+        .args([
+            "--shots",
+            "1",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--validate",
+        ])
+        .arg("--report")
+        .arg(&report)
+        .output();
+    assert_eq!(code, 0, "{stderr}");
+    let rms = percent_after(&stdout, "RMS relative difference over lit patches");
+    let darker = percent_after(&stdout, "darker on");
+    assert!(rms > 10.0 && darker > 90.0, "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&report).expect("report")).expect("json");
+    let d = &json["difference"];
+    assert_eq!(
+        format!(
+            "{:.2}",
+            100.0 * d["lit"]["rms_rel_error"].as_f64().expect("rms")
+        ),
+        format!("{rms:.2}")
+    );
+    assert_eq!(d["full_scale"], 0.2);
+    let (w, h, px) = read_png(&diff);
+    // 64 rows of image and 4 of colour bar.
+    assert_eq!((w, h), (64, 68));
+    let image = &px[..64 * 64];
+    let blue = image.iter().filter(|p| p[2] > p[0]).count();
+    let red = image.iter().filter(|p| p[0] > p[2]).count();
+    assert!(blue > 10 * red.max(1), "blue {blue}, red {red}");
+    let bar = &px[64 * 66..64 * 67];
+    assert!(bar[0][2] == 255 && bar[0][0] < 10, "{:?}", bar[0]);
+    assert!(bar[63][0] == 255 && bar[63][2] < 10, "{:?}", bar[63]);
+    assert!(
+        bar[31].iter().chain(&bar[32]).all(|&c| c > 240),
+        "{:?}",
+        &bar[31..33]
+    );
+    assert!(out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// Bad combinations, values and paths: one `error:` line, exit 1, and nothing written (the
+// scene does not exist where the failure is the command line's or the path's).
+#[test]
+fn render_reference_and_difference_refuse_bad_command_lines_cleanly() {
+    let dir = temp_dir("cli-reference-bad");
+    let cornell = cornell();
+    let missing = dir.join("no-such-scene.obj").display().to_string();
+    let out = dir.join("o.png").display().to_string();
+    let d = dir.join("d.png").display().to_string();
+    let bad_dir = dir.join("missing").join("d.png").display().to_string();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![&missing, "-o", &out, "--reference", "--difference", &d],
+            "cannot be used with",
+        ),
+        (
+            vec![&missing, "-o", &out, "--reference", "--shots", "3"],
+            "cannot be used with",
+        ),
+        (
+            vec![&missing, "-o", &out, "--reference", "--every", "2"],
+            "cannot be used with",
+        ),
+        (
+            vec![&missing, "-o", &out, "--reference-level", "2"],
+            "--reference|--difference",
+        ),
+        (
+            vec![&missing, "-o", &out, "--cache", "c"],
+            "--reference|--difference",
+        ),
+        (
+            vec![&missing, "-o", &out, "--difference-scale", "0.1"],
+            "--difference",
+        ),
+        (
+            vec![&missing, "-o", &out, "--difference", &bad_dir],
+            "output ",
+        ),
+        (
+            vec![&missing, "-o", &out, "--difference", "x.jpg"],
+            "unknown image format",
+        ),
+        (
+            vec![&missing, "-o", &out, "--difference", &out],
+            "also the output",
+        ),
+        (
+            vec![
+                &missing,
+                "-o",
+                &out,
+                "--difference",
+                &d,
+                "--difference-scale",
+                "0",
+            ],
+            "invalid setting --difference-scale",
+        ),
+        (
+            vec![
+                &cornell,
+                "-o",
+                &out,
+                "--reference",
+                "--reference-level",
+                "13",
+            ],
+            "invalid setting --reference-level",
+        ),
+        (
+            vec![&cornell, "-o", &out, "--reference", "--reference-rays", "1"],
+            "invalid setting --reference-rays",
+        ),
+    ];
+    for (args, want) in cases {
+        let (code, _, stderr) = Miprad::new().arg("render").args(&args).output();
+        assert_eq!(code, 1, "{args:?}: {stderr}");
+        let lines: Vec<&str> = stderr
+            .lines()
+            .filter(|l| !l.starts_with("warning:"))
+            .collect();
+        assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
+        assert!(
+            lines[0].starts_with("error: ") && lines[0].contains(want),
+            "{args:?}: {stderr}"
+        );
+        assert_eq!(files_in(&dir), Vec::<String>::new(), "{args:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

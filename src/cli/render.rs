@@ -546,6 +546,14 @@ mod tests {
     }
 
     #[test]
+    fn the_reference_excludes_what_shapes_or_stops_a_solve_but_the_cut() {
+        for id in SHAPING.iter().chain(&NOT_WITH_SOLUTION) {
+            assert_eq!(NOT_WITH_REFERENCE.contains(id), *id != "max_aspect", "{id}");
+        }
+        assert!(NOT_WITH_REFERENCE.contains(&"every") && NOT_WITH_REFERENCE.contains(&"solution"));
+    }
+
+    #[test]
     fn interpolation_runs_from_the_first_camera_to_the_last() {
         let keys = [cam(0.0, 30.0), cam(2.0, 40.0), cam(6.0, 40.0)];
         let f = interpolate(&keys, 5);
