@@ -249,8 +249,10 @@ mod tests {
         assert_eq!(colour(f64::INFINITY, 0.2), [1.0, 0.0, 0.0]);
         let half = colour(-0.1, 0.2);
         assert!((half[0] - 0.5).abs() < 1e-12 && half[2] == 1.0);
-        for v in [0.0, 0.01, 0.04045, 0.2, 0.5, 1.0] {
+        // The standard's two pieces meet to within 1e-7 at 0.04045; elsewhere exact inverses.
+        for v in [0.0, 0.01, 0.2, 0.5, 1.0] {
             assert!((srgb_encode(srgb_decode(v)) - v).abs() < 1e-12, "{v}");
         }
+        assert!((srgb_encode(srgb_decode(0.040_45)) - 0.040_45).abs() < 1e-6);
     }
 }
