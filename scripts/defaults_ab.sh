@@ -85,16 +85,21 @@ def load(side, scene):
     return [json.load(open(f"{work}/{side}-{scene}-{i}.json")) for i in range(1, reps + 1)]
 def med(xs):
     return statistics.median(xs)
-print("| scene | old (best flags) | new (no flags) | new / old time |")
-print("| --- | --- | --- | --- |")
+def first_below(r, f):
+    h = next((x for x in r["history"] if x["unshot_fraction"] <= f), None)
+    return (h["index"] + 1, h["time_s"]) if h else (None, float("nan"))
+print("| scene | old (best flags) | new (no flags) | new / old time | new at unshot 1 % | new / old, to unshot 1 % |")
+print("| --- | --- | --- | --- | --- | --- |")
 for scene in ["room", "hall"]:
     o, n = load("old", scene), load("new", scene)
     to, tn = med([r["timing_s"]["total"] for r in o]), med([r["timing_s"]["total"] for r in n])
     so, sn = o[0]["shots"], n[0]["shots"]
     uo, un = o[0]["unshot_fraction"], n[0]["unshot_fraction"]
     est = n[0].get("stop", {}).get("error_estimate", [float("nan")] * 3)
+    n1, t1 = first_below(n[0], 0.01)
+    t1 = med([first_below(r, 0.01)[1] for r in n])
     print(f"| {scene} | {so} shots, unshot {uo:.4f}, {to:.1f} s | {sn} shots, unshot {un:.4f}, "
-          f"estimate {max(est):.4f}, {tn:.1f} s | {tn / to:.2f} |")
+          f"estimate {max(est):.4f}, {tn:.1f} s | {tn / to:.2f} | shot {n1}, {t1:.1f} s | {t1 / to:.2f} |")
 o, n = load("old", "cube"), load("new", "cube")
 per_o = med([r["timing_s"]["total"] / r["shots"] for r in o])
 tn = med([r["timing_s"]["total"] for r in n])
@@ -102,5 +107,5 @@ faces = [f["mean_radiosity"][0] for f in n[0]["objects"]]
 worst = max(abs(b / 100.0 - 1.0) for b in faces)
 print(f"| cube rho 0.99, --until 1e-3 | {per_o * 1e3:.1f} ms a shot over its first {o[0]['shots']} "
       f"shots | {n[0]['shots']} shots, {tn:.1f} s ({tn / n[0]['shots'] * 1e3:.1f} ms a shot), "
-      f"worst face off by {worst * 100:.3f} % | per shot {tn / n[0]['shots'] / per_o:.2f} |")
+      f"worst face off by {worst * 100:.3f} % | per shot {tn / n[0]['shots'] / per_o:.2f} | - | - |")
 EOF

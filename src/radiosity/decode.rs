@@ -23,7 +23,8 @@
 use crate::error::{try_vec, Result};
 use crate::radiosity::formfactor::{point_to_polygon, point_to_polygon_table, AcosMode, AcosTable};
 use crate::radiosity::hemicube::{
-    delta_form_factors, fill_delta_form_factors, pixel_count, pixel_of_direction, Readback, Shot,
+    delta_form_factors, face_matrices, fill_delta_form_factors, pixel_count, pixel_of_direction_in,
+    Readback, Shot,
 };
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
@@ -412,6 +413,7 @@ impl Decoder {
     ) -> usize {
         let epoch = self.epoch;
         let width = 3 * readback.res as usize;
+        let mut faces = None;
         let mut found = 0;
         for i in 0..self.seen.len() {
             let (poly, node, _) = self.seen[i];
@@ -428,7 +430,12 @@ impl Decoder {
                 }
                 let m = NodeId::new(node.level, nx as u32, ny as u32);
                 let gm = h.global_index(poly, m);
-                if h.area_at(gm) <= 0.0 || self.touched(poly, m, h) {
+                // Seen or covered (the usual case inside a seen region) before the walk up.
+                if self.seen_stamp[gm] == epoch
+                    || self.cover_stamp[gm] == epoch
+                    || h.area_at(gm) <= 0.0
+                    || self.touched(poly, m, h)
+                {
                     continue;
                 }
                 let c = m.centre(polygon);
@@ -437,7 +444,9 @@ impl Decoder {
                 if !facing {
                     continue;
                 }
-                let Some((px, py)) = pixel_of_direction(shot, c - shot.centre) else {
+                let faces = faces.get_or_insert_with(|| face_matrices(shot));
+                let Some((px, py)) = pixel_of_direction_in(faces, readback.res, c - shot.centre)
+                else {
                     continue;
                 };
                 let shown = readback.pixels[py as usize * width + px as usize][0];

@@ -209,10 +209,19 @@ pub fn fill_delta_form_factors(res: u32, out: &mut [f32]) {
 /// The pixel `(x, y)` of the hemicube image that sees direction `dir` from the centre, or `None`
 /// below the horizon. Used by tests to check the projection against the layout.
 pub fn pixel_of_direction(shot: &Shot, dir: DVec3) -> Option<(u32, u32)> {
-    let res = shot.res;
-    for face in 0..5 {
-        let m = face_matrix(shot, face, shot.centre, 1e-6);
-        let c = m * DVec4::new(dir.x, dir.y, dir.z, 1.0);
+    pixel_of_direction_in(&face_matrices(shot), shot.res, dir)
+}
+
+/// The five faces' matrices of `shot` as [`pixel_of_direction_in`] takes them, built once for
+/// many look-ups.
+pub fn face_matrices(shot: &Shot) -> [DMat4; 5] {
+    std::array::from_fn(|face| face_matrix(shot, face, shot.centre, 1e-6))
+}
+
+/// [`pixel_of_direction`] with the faces' matrices from [`face_matrices`].
+pub fn pixel_of_direction_in(faces: &[DMat4; 5], res: u32, dir: DVec3) -> Option<(u32, u32)> {
+    for (face, m) in faces.iter().enumerate() {
+        let c = *m * DVec4::new(dir.x, dir.y, dir.z, 1.0);
         if c.w <= 0.0 {
             continue;
         }
