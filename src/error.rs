@@ -61,6 +61,10 @@ pub enum Error {
     /// Output could not be produced (bad path, unknown format).
     #[error("output {}: {msg}", path.display())]
     Output { path: PathBuf, msg: String },
+    /// A trace-event file (`--trace`) that cannot be drawn: not JSON, a span without the
+    /// fields `--trace` writes, or no span in the shots asked for.
+    #[error("trace {}: {msg}", path.display())]
+    Trace { path: PathBuf, msg: String },
 }
 
 /// The settings a [`Error::Setting`] can name: fields of the library's settings structs

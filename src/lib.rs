@@ -11,6 +11,7 @@
 //! - [`mod@reference`]: an independent CPU solver in `f64` used to measure error.
 //! - [`solution`]: saved solves (`.mrad` files) to resume, render, view and export.
 //! - [`export`]: the solved mesh as glTF 2.0 binary with per-vertex radiance.
+//! - [`trace`], [`timeline`]: a solve's timeline as trace-event JSON, and its SVG picture.
 
 pub mod atlas;
 pub mod bench;
@@ -23,6 +24,7 @@ pub mod render;
 pub mod scene;
 pub mod session;
 pub mod solution;
+pub mod timeline;
 pub mod trace;
 pub mod vk;
 

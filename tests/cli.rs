@@ -205,3 +205,101 @@ fn trace_writes_one_span_set_per_shot() {
     ]);
     assert_eq!(code, 1, "{err}");
 }
+
+/// The spans of shots `range` in a trace file, counted from its JSON.
+fn spans_in(trace: &std::path::Path, range: std::ops::Range<u64>) -> usize {
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(trace).unwrap()).unwrap();
+    doc["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["ph"] == "X" && range.contains(&e["args"]["shot"].as_u64().unwrap()))
+        .count()
+}
+
+#[test]
+fn timeline_draws_a_real_trace_and_refuses_bad_input() {
+    let dir = temp_dir("timeline");
+    let trace = dir.join("t.json");
+    let t = trace.to_str().unwrap();
+    let (code, _, err) = miprad([
+        "solve",
+        &cornell(),
+        "--shots",
+        "14",
+        "--hemicube",
+        "64",
+        "--validate",
+        "--trace",
+        t,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let svg = dir.join("t.svg");
+    let s = svg.to_str().unwrap();
+    let rects = |path: &std::path::Path| {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .matches("class=\"span\"")
+            .count()
+    };
+    // Default window: the first ten shots.
+    let (code, out, err) = miprad(["timeline", t, "-o", s]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("shots 0..10 (of 14)"), "{out}");
+    assert_eq!(rects(&svg), spans_in(&trace, 0..10));
+    // A chosen window, and one clipped to the trace.
+    let (code, _, err) = miprad(["timeline", t, "-o", s, "--shots", "3..5"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(rects(&svg), spans_in(&trace, 3..5));
+    assert!(spans_in(&trace, 3..5) >= 2 * 8);
+    let (code, out, err) = miprad(["timeline", t, "-o", s, "--shots", "12..40"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("shots 12..14 (of 14)"), "{out}");
+    assert_eq!(rects(&svg), spans_in(&trace, 12..14));
+
+    // Refusals: one error line, exit 1, nothing written.
+    let not_json = dir.join("not.json");
+    std::fs::write(&not_json, "{\"traceEvents\": [").unwrap();
+    let no_shot = dir.join("no_shot.json");
+    std::fs::write(
+        &no_shot,
+        r#"{"traceEvents": [{"ph": "X", "name": "raster", "tid": 2, "ts": 0, "dur": 1}]}"#,
+    )
+    .unwrap();
+    let fresh = dir.join("fresh.svg");
+    let f = fresh.to_str().unwrap();
+    let (png, none) = (dir.join("t.png"), dir.join("none.json"));
+    let cases: [(Vec<&str>, &str); 7] = [
+        (vec!["timeline", not_json.to_str().unwrap(), "-o", f], "not JSON"),
+        (vec!["timeline", no_shot.to_str().unwrap(), "-o", f], "args.shot"),
+        (vec!["timeline", t, "-o", f, "--shots", "20..30"], "0..14"),
+        (vec!["timeline", t, "-o", f, "--shots", "5..5"], "--shots"),
+        (vec!["timeline", t, "-o", f, "--shots", "5"], "A..B"),
+        (
+            vec!["timeline", t, "-o", png.to_str().unwrap()],
+            ".svg",
+        ),
+        (
+            vec!["timeline", none.to_str().unwrap(), "-o", f],
+            "none.json",
+        ),
+    ];
+    for (args, needle) in cases {
+        let (code, out, err) = miprad(&args);
+        assert_eq!(code, 1, "{args:?}: {out} {err}");
+        let lines: Vec<&str> = err.lines().collect();
+        assert_eq!(lines.len(), 1, "{args:?}: {err}");
+        assert!(
+            lines[0].starts_with("error: ") && lines[0].contains(needle),
+            "{args:?}: {err}"
+        );
+        assert!(!fresh.exists(), "{args:?} wrote output");
+    }
+    assert!(
+        !files_in(&dir).iter().any(|n| n.contains(".tmp")),
+        "{:?}",
+        files_in(&dir)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,4 +1,4 @@
-//! The command line: `miprad solve | render | view | export | bench | info | devices`, one file per
+//! The command line: `miprad solve | render | view | export | bench | timeline | info | devices`, one file per
 //! subcommand, the options they share in [`args`]. The parser owns the flag names; the library
 //! owns the defaults and returns typed setting errors, which [`flag`] names by their flag.
 //! Every failure ends as one `error: ...` line on stderr and exit code 1.
@@ -9,6 +9,7 @@ mod export;
 mod info;
 mod render;
 mod solve;
+mod timeline;
 mod view;
 
 use anyhow::Result;
@@ -49,6 +50,9 @@ enum Command {
     Export(export::ExportArgs),
     /// Sweep the variants and settings, recording error against run time.
     Bench(bench::BenchArgs),
+    /// Draw a window of shots of a `--trace` file as an SVG timeline: CPU and GPU tracks, each
+    /// stage in its colour.
+    Timeline(timeline::TimelineArgs),
     /// Load a scene, validate it, and print what was found and which device would be used.
     Info {
         scene: PathBuf,
@@ -109,6 +113,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::View(a) => view::view(&a),
         Command::Export(a) => export::export(&a),
         Command::Bench(a) => bench::bench(&a),
+        Command::Timeline(a) => timeline::timeline(&a),
         Command::Devices => {
             for d in miprad::vk::context::list_devices()? {
                 println!("{d}");
