@@ -817,6 +817,8 @@ impl Solution {
                 partial: r.usize("partial count")?,
                 invalid: r.usize("invalid count")?,
                 covered: 0.0,
+                // Not saved: the restored shots' levels are unknown.
+                links_by_level: [0; crate::radiosity::decode::LINK_LEVELS],
             };
             let decode = DecodeStats {
                 covered: r.f64()?,

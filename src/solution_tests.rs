@@ -2,6 +2,7 @@
 //! and resumed; damaged files are refused with the error that names what is wrong.
 
 use super::*;
+use crate::radiosity::decode::LINK_LEVELS;
 use crate::radiosity::fake::{pixel, FakeHemicube, Grid};
 use crate::radiosity::node::NodeId;
 use glam::DVec3;
@@ -144,6 +145,10 @@ fn a_file_round_trips_bit_exactly() {
     assert_eq!(bits(&a.sent_returned), bits(&b.sent_returned));
     assert_eq!(a.history.len(), 7);
     for (x, y) in a.history.iter().zip(&b.history) {
+        // Every field but the links' level histogram, which the format does not keep.
+        assert_eq!(x.decode.links_by_level, [0; LINK_LEVELS]);
+        let mut y = y.clone();
+        y.decode.links_by_level = [0; LINK_LEVELS];
         assert_eq!(format!("{x:?}"), format!("{y:?}"));
     }
     assert_eq!(

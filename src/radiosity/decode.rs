@@ -97,7 +97,13 @@ pub struct DecodeStats {
     /// Pixels whose IDs do not name a node: out of range, or not whole numbers (a fraction,
     /// a negative, NaN or infinite). Either would be a backend bug.
     pub invalid: usize,
+    /// The links made, by the linked node's level (index 0 the polygon's root): where the mip
+    /// selection placed the receivers. Not kept in a saved solution (zero for resumed shots).
+    pub links_by_level: [usize; LINK_LEVELS],
 }
+
+/// Levels a link can be at: 0 to [`crate::radiosity::node::MAX_LEVEL`].
+pub const LINK_LEVELS: usize = crate::radiosity::node::MAX_LEVEL as usize + 1;
 
 /// An ID channel's value as the integer it encodes, or `None` when it is no whole number in
 /// `[0, 2^24]` (the integers an `f32` holds exactly): a cast would truncate a fraction onto
@@ -372,6 +378,9 @@ impl Decoder {
                     fill_in: true,
                 });
             }
+        }
+        for l in links.iter() {
+            stats.links_by_level[usize::from(l.node.level).min(LINK_LEVELS - 1)] += 1;
         }
         stats
     }

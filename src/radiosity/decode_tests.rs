@@ -343,6 +343,9 @@ fn finest_wins_down_a_chain_and_around_a_distant_descendant() {
     let (links, stats) = s.decode(&grid, Variant::Hemicube);
     assert_eq!((stats.nodes_seen, stats.merged, stats.fill_ins), (3, 2, 6));
     assert_eq!(links.len(), 7);
+    // By level: three fill-ins at level 1; three and the seen grandchild at level 2.
+    assert_eq!(&stats.links_by_level[..4], &[0, 3, 4, 0]);
+    assert_eq!(stats.links_by_level.iter().sum::<usize>(), links.len());
     // The root's pixels (two quarters) over the area 3/4 of its children other than (1, 0, 0).
     for (x, y) in [(1, 0), (0, 1), (1, 1)] {
         let l = link(&links, 1, node(1, x, y));

@@ -2,6 +2,7 @@
 //! in the paper's terms: form factors (raster + readback) against the hierarchy work.
 
 use crate::error::{Error, Result};
+use crate::radiosity::decode::LINK_LEVELS;
 use crate::radiosity::hemicube::Hemicube;
 use crate::radiosity::solver::{
     Acceleration, ShotRecord, SolveSettings, Solver, StageTimes, StopReason,
@@ -144,6 +145,10 @@ pub struct Report {
     pub per_shot_s: StageTimes,
     pub push_pulls: u64,
     pub push_pulls_skipped: u64,
+    /// The links of every shot by the linked node's level (index 0 the roots), summed over the
+    /// history: how the mip selection spread the receivers over the quadtree levels (shots
+    /// restored from a saved solution count nothing here).
+    pub links_by_level: [usize; LINK_LEVELS],
     pub objects: Vec<ObjectResult>,
     pub left_out: Vec<LeftOut>,
     pub warnings: Vec<Warning>,
@@ -202,6 +207,12 @@ impl Report {
             per_shot_s: per_shot,
             push_pulls: stats.push_pulls,
             push_pulls_skipped: stats.push_pulls_skipped,
+            links_by_level: solver.history.iter().fold([0; LINK_LEVELS], |mut sum, r| {
+                for (s, n) in sum.iter_mut().zip(r.decode.links_by_level) {
+                    *s += n;
+                }
+                sum
+            }),
             objects: h
                 .object_means(solver.scene)
                 .into_iter()
