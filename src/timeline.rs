@@ -220,7 +220,10 @@ pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<Strin
             "no spans in shots {first}..{end}: the trace has shots 0..{shots}"
         ));
     }
-    let t0 = spans.iter().map(|s| s.start_us).fold(f64::INFINITY, f64::min);
+    let t0 = spans
+        .iter()
+        .map(|s| s.start_us)
+        .fold(f64::INFINITY, f64::min);
     let t1 = spans
         .iter()
         .map(|s| s.start_us + s.dur_us)
@@ -235,7 +238,10 @@ pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<Strin
     tracks.dedup();
     let mut stages: Vec<(&str, u64, f64)> = Vec::new();
     for s in &spans {
-        match stages.iter_mut().find(|(n, t, _)| *n == s.name && *t == s.track) {
+        match stages
+            .iter_mut()
+            .find(|(n, t, _)| *n == s.name && *t == s.track)
+        {
             Some(e) => e.2 += s.dur_us,
             None => stages.push((&s.name, s.track, s.dur_us)),
         }
@@ -347,7 +353,10 @@ pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<Strin
         let mut open: Vec<f64> = Vec::new(); // ends of the spans enclosing this one
         for s in mine {
             let end_us = s.start_us + s.dur_us;
-            while open.last().is_some_and(|&e| e < end_us - 1e-6 || e <= s.start_us) {
+            while open
+                .last()
+                .is_some_and(|&e| e < end_us - 1e-6 || e <= s.start_us)
+            {
                 open.pop();
             }
             let depth = open.len().min(3) as f64;

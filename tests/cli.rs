@@ -271,15 +271,18 @@ fn timeline_draws_a_real_trace_and_refuses_bad_input() {
     let f = fresh.to_str().unwrap();
     let (png, none) = (dir.join("t.png"), dir.join("none.json"));
     let cases: [(Vec<&str>, &str); 7] = [
-        (vec!["timeline", not_json.to_str().unwrap(), "-o", f], "not JSON"),
-        (vec!["timeline", no_shot.to_str().unwrap(), "-o", f], "args.shot"),
+        (
+            vec!["timeline", not_json.to_str().unwrap(), "-o", f],
+            "not JSON",
+        ),
+        (
+            vec!["timeline", no_shot.to_str().unwrap(), "-o", f],
+            "args.shot",
+        ),
         (vec!["timeline", t, "-o", f, "--shots", "20..30"], "0..14"),
         (vec!["timeline", t, "-o", f, "--shots", "5..5"], "--shots"),
         (vec!["timeline", t, "-o", f, "--shots", "5"], "A..B"),
-        (
-            vec!["timeline", t, "-o", png.to_str().unwrap()],
-            ".svg",
-        ),
+        (vec!["timeline", t, "-o", png.to_str().unwrap()], ".svg"),
         (
             vec!["timeline", none.to_str().unwrap(), "-o", f],
             "none.json",
