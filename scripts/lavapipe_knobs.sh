@@ -9,7 +9,9 @@
 #       the report's `links_by_level` (links per quadtree level, with their mean level), the
 #       per-shot raster, and how far the per-object radiosity of the two solutions lies apart;
 #       on the Cornell box (BENCH=1, the default): `miprad bench --quick` with both, one cached
-#       reference, and the final lit RMS error of every configuration against it.
+#       reference, and the final lit RMS error of every configuration against it. (b) runs
+#       with Mesa's shader cache off (MESA_SHADER_CACHE_DISABLE=true), so that neither setting
+#       can pick up code compiled under the other.
 # Rounds alternate the order of the two settings; prints every round, the medians and the
 # ratios. The machine may be shared: compare the ratios of one run of this script, not
 # numbers across runs.
@@ -25,13 +27,16 @@ bin=${MIPRAD:-target/release/miprad}
 if [[ -z ${MIPRAD:-} ]]; then
     cargo build --release --quiet || { echo "lavapipe_knobs.sh: the build failed" >&2; exit 1; }
 fi
+# (b) compiles every shader afresh, so that no cached code of the other setting is used.
+nocache=MESA_SHADER_CACHE_DISABLE=true
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 
-run() { # NAME ENV=VALUE solve-args...: a solve with one variable set, its report in $out/NAME.json
+run() { # NAME "VAR=VALUE ..." solve-args...: a solve with those variables set, its report in $out/NAME.json
     local name=$1 var=$2
     shift 2
-    env "$var" "$bin" solve "$@" --report "$out/$name.json" >"$out/log" 2>&1 || {
+    # shellcheck disable=SC2086 # the variables are words
+    env $var "$bin" solve "$@" --report "$out/$name.json" >"$out/log" 2>&1 || {
         echo "lavapipe_knobs.sh: $var solve $* failed: $(grep -m1 '^error' "$out/log" || tail -1 "$out/log")" >&2
         exit 1
     }
@@ -50,7 +55,7 @@ for round in $(seq "$runs"); do
     for m in "${order[@]}"; do
         echo "round $round/$runs: GALLIVM_PERF=$m" >&2
         v=GALLIVM_PERF=; [[ $m == no_quad_lod ]] && v=GALLIVM_PERF=no_quad_lod
-        run "lod-$m-$round" "$v" scenes/room/room.obj --shots "$lod_shots"
+        run "lod-$m-$round" "$v $nocache" scenes/room/room.obj --shots "$lod_shots"
     done
 done
 
@@ -58,7 +63,8 @@ if [[ $bench == 1 ]]; then
     for m in default no_quad_lod; do
         echo "bench --quick, GALLIVM_PERF=$m" >&2
         v=GALLIVM_PERF=; [[ $m == no_quad_lod ]] && v=GALLIVM_PERF=no_quad_lod
-        env "$v" "$bin" bench scenes/cornell/cornell.obj --quick --out "$out/bench-$m" \
+        # shellcheck disable=SC2086
+        env $v $nocache "$bin" bench scenes/cornell/cornell.obj --quick --out "$out/bench-$m" \
             --cache "$out/cache" >"$out/log" 2>&1 || {
             echo "lavapipe_knobs.sh: bench with $v failed: $(grep -m1 '^error' "$out/log" || tail -1 "$out/log")" >&2
             exit 1
