@@ -48,8 +48,8 @@ build() {
     local role=$1 sha=$2 src=$ab/$1 tgt=$ab/$1-target log=$ab/$1-build.log
     if [[ ! -e $src/.git ]]; then
         rm -rf "$src"
-        git worktree prune
-        git worktree add --detach --quiet "$src" "$sha" >"$log" 2>&1 ||
+        # --force: the path may still be registered from a worktree deleted by hand.
+        git worktree add --force --detach --quiet "$src" "$sha" >"$log" 2>&1 ||
             die "cannot check out $sha into $src (see $log)"
     else
         git -C "$src" checkout --detach --quiet --force "$sha" >"$log" 2>&1 ||

@@ -102,6 +102,21 @@ fn solve_writes_a_complete_report_or_none() {
     }
     assert_eq!(json["objects"].as_array().unwrap().len(), 8);
     assert!(json["scene"]["leaves"].as_u64().unwrap() > 0);
+    // Every link of every shot counted once by its level.
+    let by_level: u64 = json["links_by_level"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    let links: u64 = json["history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h["links"].as_u64().unwrap())
+        .sum();
+    assert!(links > 0);
+    assert_eq!(by_level, links);
     // An unwritable report path fails before any work and leaves nothing behind.
     let bad = dir.join("missing-dir").join("r.json");
     let (code, _, err) = miprad([
