@@ -306,11 +306,9 @@ pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<Strin
         }
     }
     starts.sort_by_key(|&(k, _)| k);
-    let label_every = {
-        let px_per_shot = plot / starts.len() as f64;
-        (48.0 / px_per_shot).ceil().max(1.0) as usize
-    };
-    for (i, &(k, t)) in starts.iter().enumerate() {
+    // A label where it does not run into the one before (about 6.5 px per character at 11).
+    let mut free_from = f64::NEG_INFINITY;
+    for &(k, t) in &starts {
         let _ = writeln!(
             w,
             "<line class=\"shot\" x1=\"{0:.2}\" y1=\"{1:.1}\" x2=\"{0:.2}\" y2=\"{2:.1}\" stroke=\"#999999\" stroke-dasharray=\"3,3\"/>",
@@ -318,10 +316,12 @@ pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<Strin
             TOP - 14.0,
             axis_y
         );
-        if i % label_every == 0 {
+        let label = format!("shot {k}");
+        if x(t) >= free_from {
+            free_from = x(t) + 2.0 + 6.5 * label.len() as f64 + 4.0;
             let _ = writeln!(
                 w,
-                "<text x=\"{:.2}\" y=\"{:.1}\" {FONT} font-size=\"11\" fill=\"#555555\">shot {k}</text>",
+                "<text x=\"{:.2}\" y=\"{:.1}\" {FONT} font-size=\"11\" fill=\"#555555\">{label}</text>",
                 x(t) + 2.0,
                 TOP - 4.0
             );
