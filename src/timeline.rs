@@ -213,13 +213,13 @@ const FONT: &str = "font-family=\"sans-serif\"";
 /// holds no shot of the trace.
 pub fn svg(trace: &Trace, first: usize, end: usize) -> std::result::Result<String, String> {
     let shots = trace.shots();
-    let end = end.min(shots);
     let spans: Vec<&Span> = trace.window(first, end).collect();
     if spans.is_empty() {
         return Err(format!(
             "no spans in shots {first}..{end}: the trace has shots 0..{shots}"
         ));
     }
+    let end = end.min(shots);
     let t0 = spans
         .iter()
         .map(|s| s.start_us)
@@ -512,7 +512,8 @@ mod tests {
         // Clipped to the trace; a window past it is refused.
         let all = svg(&t, 15, 100).unwrap();
         assert_eq!(all.matches("class=\"span\"").count(), 5 * 8);
-        assert!(svg(&t, 20, 30).unwrap_err().contains("0..20"));
+        let e = svg(&t, 20, 30).unwrap_err();
+        assert!(e.contains("shots 20..30") && e.contains("0..20"), "{e}");
     }
 
     #[test]
