@@ -12,6 +12,7 @@
 //! - [`difference`]: the reference, and a solution's error against it, as images.
 //! - [`solution`]: saved solves (`.mrad` files) to resume, render, view and export.
 //! - [`export`]: the solved mesh as glTF 2.0 binary with per-vertex radiance.
+//! - [`trace`], [`timeline`]: a solve's timeline as trace-event JSON, and its SVG picture.
 
 pub mod atlas;
 pub mod bench;
@@ -25,6 +26,7 @@ pub mod render;
 pub mod scene;
 pub mod session;
 pub mod solution;
+pub mod timeline;
 pub mod trace;
 pub mod vk;
 
