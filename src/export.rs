@@ -510,6 +510,7 @@ mod tests {
             max_level: 10,
             shooter_size: 0.0,
             min_power_fraction: 0.0,
+            strong_fraction: 0.0,
             leave_out: false,
             max_aspect: 0.0,
         };

@@ -275,15 +275,18 @@ fn wrong_magic_and_version_are_named() {
     }
     .to_string();
     assert!(text.contains("not a miprad solution"), "{text}");
-    let mut b = good.clone();
-    b[8..12].copy_from_slice(&2u32.to_le_bytes());
-    assert_eq!(
-        Solution::from_bytes(&b).unwrap_err(),
-        SolutionError::Version { found: 2 }
-    );
-    assert!(SolutionError::Version { found: 2 }
-        .to_string()
-        .contains("version 2"));
+    // An older version (1: before the strong-shooter fraction) and a newer one.
+    for v in [1, VERSION + 1] {
+        let mut b = good.clone();
+        b[8..12].copy_from_slice(&v.to_le_bytes());
+        assert_eq!(
+            Solution::from_bytes(&b).unwrap_err(),
+            SolutionError::Version { found: v }
+        );
+        assert!(SolutionError::Version { found: v }
+            .to_string()
+            .contains(&format!("version {v}")));
+    }
 }
 
 #[test]

@@ -99,6 +99,10 @@ pub(crate) struct SolveArgs {
         "Smallest shooter size in scene units [default: scene diagonal / {}]",
         HierarchySettings::SHOOTERS_PER_DIAGONAL))]
     pub shooter_size: Option<f64>,
+    #[arg(long, value_name = "F", help = format!(
+        "Strong shooters finer: below --shooter-size, down to a quarter of it, while a node carries at least F of the scene's unshot power (0: off, the paper's shooters) [default: {}]",
+        HierarchySettings::DEFAULT_STRONG_FRACTION))]
+    pub strong_shooter: Option<f64>,
     #[arg(long, help = format!(
         "Cut quads longer than A times their width into near-square pieces (0: keep every polygon whole) [default: {}]",
         HierarchySettings::DEFAULT_MAX_ASPECT))]
@@ -202,6 +206,9 @@ impl SolveArgs {
         }
         if let Some(p) = self.shooter_size {
             h.shooter_size = p;
+        }
+        if let Some(f) = self.strong_shooter {
+            h.strong_fraction = f;
         }
         if let Some(a) = self.max_aspect {
             h.max_aspect = a;

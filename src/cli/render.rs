@@ -57,7 +57,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 24] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 25] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -65,6 +65,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 24] = [
     "max_level",
     "patch_size",
     "shooter_size",
+    "strong_shooter",
     "acos",
     "accel",
     "overshoot",

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 16] = [
+pub(crate) const SHAPING: [&str; 17] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -27,6 +27,7 @@ pub(crate) const SHAPING: [&str; 16] = [
     "max_level",
     "patch_size",
     "shooter_size",
+    "strong_shooter",
     "max_aspect",
     "acos",
     "accel",

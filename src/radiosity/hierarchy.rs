@@ -38,6 +38,12 @@ pub struct HierarchySettings {
     /// The shooter descent stops before a node whose unshot power is below this fraction of the
     /// scene's total unshot power.
     pub min_power_fraction: f64,
+    /// Strong shooters are shot finer: the descent goes on below `shooter_size`, down to a
+    /// quarter of it, while the child carries at least this fraction of the scene's unshot
+    /// power. A shot's discretisation error is in proportion to its power, and the strongest
+    /// shots (a scene's one bright light) carry most of the answer; a hall of many lights has
+    /// no shot that strong and is shot as before. 0: off, the paper's shooters.
+    pub strong_fraction: f64,
     /// Leave out what cannot change the result: polygons that neither reflect nor emit keep
     /// only their root. `false` (`--no-leave-out`) gives them the depth their size asks for.
     pub leave_out: bool,
@@ -58,10 +64,17 @@ impl HierarchySettings {
             max_level: Self::DEFAULT_MAX_LEVEL,
             shooter_size: d / Self::SHOOTERS_PER_DIAGONAL,
             min_power_fraction: 1e-3,
+            strong_fraction: Self::DEFAULT_STRONG_FRACTION,
             leave_out: true,
             max_aspect: Self::DEFAULT_MAX_ASPECT,
         }
     }
+
+    /// Default [`HierarchySettings::strong_fraction`]: a child with a sixteenth of the unshot
+    /// power (a light that dominates the scene is shot as 16 nodes, each a sixteenth).
+    pub const DEFAULT_STRONG_FRACTION: f64 = 1.0 / 16.0;
+    /// How far below `shooter_size` a strong shooter may go: a quarter of it.
+    pub const STRONG_SHOOTER_DIVISOR: f64 = 4.0;
 
     /// Default leaf size: the scene's diagonal over this.
     pub const PATCHES_PER_DIAGONAL: f64 = 128.0;
@@ -102,6 +115,12 @@ impl HierarchySettings {
             return Err(Error::setting(
                 Setting::ShooterSize,
                 format!("{} must be >= 0", self.shooter_size),
+            ));
+        }
+        if !(self.strong_fraction >= 0.0 && self.strong_fraction <= 1.0) {
+            return Err(Error::setting(
+                Setting::StrongFraction,
+                format!("{} must be in [0, 1]", self.strong_fraction),
             ));
         }
         if !(self.min_power_fraction >= 0.0 && self.min_power_fraction < 1.0) {
@@ -652,6 +671,8 @@ impl Hierarchy {
         }
         self.push_pull_s += t0.elapsed().as_secs_f64();
         let threshold = self.settings.min_power_fraction * total;
+        let strong = self.settings.strong_fraction * total;
+        let finest = self.settings.shooter_size / HierarchySettings::STRONG_SHOOTER_DIVISOR;
         let mut node = NodeId::ROOT;
         while node.level < self.depth[p] {
             let mut pick: Option<(NodeId, f64, f64)> = None;
@@ -663,7 +684,10 @@ impl Hierarchy {
                 }
             }
             let Some((c, power, area)) = pick else { break };
-            if power < threshold || area.sqrt() < self.settings.shooter_size {
+            let size = area.sqrt();
+            let small = size < self.settings.shooter_size
+                && !(strong > 0.0 && power >= strong && size >= finest);
+            if power < threshold || small {
                 break;
             }
             node = c;
@@ -870,6 +894,7 @@ mod tests {
             max_level,
             shooter_size: 0.0,
             min_power_fraction: 0.0,
+            strong_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         }
@@ -1127,6 +1152,7 @@ mod tests {
             max_level: 10,
             shooter_size: 0.2,
             min_power_fraction: 0.0,
+            strong_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         };
@@ -1178,6 +1204,7 @@ mod tests {
             max_level: 10,
             shooter_size: 0.2,
             min_power_fraction: 0.0,
+            strong_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         };
