@@ -8,8 +8,8 @@ use crate::scene::{Rgb, Scene};
 use serde::Serialize;
 
 /// A reference patch is *lit* when its channel-averaged radiosity is at least this fraction of
-/// the scene's area-weighted mean.
-pub const LIT_FRACTION: f64 = 1e-2;
+/// the scene's area-weighted mean (the reference's own lit error estimate uses the same).
+pub use crate::reference::LIT_FRACTION;
 
 /// The error over the lit reference patches (see [`crate::bench`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -55,7 +55,7 @@ pub use tables::{
 };
 
 use crate::radiosity::hierarchy::Hierarchy;
-use crate::reference::{ErrorStats, ReferenceSettings, ReferenceStats};
+use crate::reference::{ErrorStats, OwnError, ReferenceSettings, ReferenceStats};
 #[cfg(doc)]
 use crate::{output::write_atomic, radiosity::solver::Solver, reference};
 use serde::Serialize;
@@ -124,9 +124,12 @@ pub struct Measured {
 #[derive(Clone, Debug, Serialize)]
 pub struct ReferenceInfo {
     pub settings: ReferenceSettings,
-    /// The reference's own Monte Carlo error estimate (area-weighted RMS relative, over all
-    /// patches as [`reference::compare`] measures).
+    /// The reference's own total error estimate (area-weighted RMS relative, over all patches
+    /// as [`reference::compare`] measures): `own_error.all.total`.
     pub error_estimate: f64,
+    /// The reference's own error estimate in parts (Monte Carlo visibility, receiver
+    /// quadrature, total), over all patches and over the lit ones.
+    pub own_error: OwnError,
     pub stats: ReferenceStats,
     /// Seconds to compute or load it.
     pub time_s: f64,
@@ -170,6 +173,14 @@ impl BenchSummary {
         match m {
             Measure::All => &self.pareto,
             Measure::Lit => &self.pareto_lit,
+        }
+    }
+
+    /// The reference's own total error estimate under `m`.
+    pub fn reference_estimate(&self, m: Measure) -> f64 {
+        match m {
+            Measure::All => self.reference.own_error.all.total,
+            Measure::Lit => self.reference.own_error.lit.total,
         }
     }
 }

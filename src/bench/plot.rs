@@ -119,7 +119,7 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
         k.time_s > 0.0 && k.rms(m) > 0.0 && k.time_s.is_finite() && k.rms(m).is_finite()
     };
     let x = decades(s.checkpoints.iter().filter(ok).map(|k| k.time_s));
-    let est = s.reference.error_estimate;
+    let est = s.reference_estimate(m);
     let y = decades(
         s.checkpoints
             .iter()
@@ -336,7 +336,7 @@ pub fn svg(s: &BenchSummary) -> Result<String> {
 mod tests {
     use super::*;
     use crate::bench::{pareto_front, Config, LitError, ReferenceInfo};
-    use crate::reference::{ErrorStats, ReferenceSettings, ReferenceStats};
+    use crate::reference::{ErrorStats, OwnError, ReferenceSettings, ReferenceStats};
 
     /// Two configurations, three checkpoints each, no device needed.
     fn summary(scene: &str, with_points: bool) -> BenchSummary {
@@ -381,6 +381,7 @@ mod tests {
             reference: ReferenceInfo {
                 settings: ReferenceSettings::default(),
                 error_estimate: 1e-3,
+                own_error: OwnError::default(),
                 stats: ReferenceStats::default(),
                 time_s: 1.0,
             },

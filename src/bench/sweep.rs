@@ -350,6 +350,7 @@ pub fn run(
         reference: ReferenceInfo {
             settings: reference.settings.clone(),
             error_estimate: reference.error_estimate,
+            own_error: reference.own_error,
             stats: reference.stats.clone(),
             time_s: reference_s,
         },

@@ -99,16 +99,24 @@ fn ratio(a: f64, b: f64) -> String {
 /// The one-line description of the reference.
 pub fn reference_line(s: &BenchSummary) -> String {
     let r = &s.reference;
+    let (all, lit) = (&r.own_error.all, &r.own_error.lit);
     format!(
-        "reference: level {} ({} patches), {} rays per occludable pair, residual {:.1e}, {:.1} s; \
-         own error estimate {} RMS (Monte Carlo visibility, over all patches; point quadrature \
-         not included)",
+        "reference: level {} ({} patches), {}x{} receiver points, {} rays per occludable pair, \
+         residual {:.1e}, {:.1} s; own error estimate (RMS) over all patches {} (visibility {}, \
+         quadrature {}), over lit patches {} (visibility {}, quadrature {})",
         r.settings.level,
         r.stats.patches,
+        r.settings.receiver_points.max(1),
+        r.settings.receiver_points.max(1),
         r.stats.rays_per_pair,
         r.stats.residual_ratio,
         r.time_s,
-        pct(r.error_estimate),
+        pct(all.total),
+        pct(all.visibility),
+        pct(all.quadrature),
+        pct(lit.total),
+        pct(lit.visibility),
+        pct(lit.quadrature),
     )
 }
 
@@ -292,15 +300,19 @@ pub fn markdown(s: &BenchSummary) -> String {
         .iter()
         .map(|k| k.rms(Measure::Lit))
         .fold(f64::INFINITY, f64::min);
-    if min_all.is_finite() && s.reference.error_estimate > 0.0 {
+    let (est_all, est_lit) = (
+        s.reference_estimate(Measure::All),
+        s.reference_estimate(Measure::Lit),
+    );
+    if min_all.is_finite() && est_all > 0.0 && est_lit > 0.0 {
         let _ = writeln!(
             out,
             "The smallest RMS errors measured, {} over all patches and {} over the lit ones, \
-             are {:.0} and {:.0} times the reference's own estimate.\n",
+             are {:.1} and {:.1} times the reference's own estimate there.\n",
             pct(min_all),
             pct(min_lit),
-            min_all / s.reference.error_estimate,
-            min_lit / s.reference.error_estimate
+            min_all / est_all,
+            min_lit / est_lit
         );
     }
     let _ = writeln!(

@@ -49,7 +49,7 @@ use std::time::Instant;
 pub const MAX_PATCHES: usize = 12_000;
 
 /// Bump when the reference's method changes, so old cache files are recomputed.
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 /// How the reference is computed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,7 +67,9 @@ pub struct ReferenceSettings {
     /// sub-patches (each with its own form factor and visibility) and averaged, so a patch's
     /// value is its mean rather than its centre's. 1 = the centre only. The rays per sub-point
     /// are the pair's rays divided by `k^2` (at least one per set), so the cost stays near
-    /// that of `k = 1`.
+    /// that of `k = 1`. A second, check rule of `m x m` points (`m = k / 2`, or 2 for `k = 1`)
+    /// with its own rays estimates the value rule's quadrature error (see the module doc); it
+    /// adds about `1/4` to the cost (for `k = 1`, doubles it).
     #[serde(default = "one")]
     pub receiver_points: u32,
     /// Worker threads for the form factors; 0 = all cores. Not part of the cache key: the
@@ -108,7 +110,7 @@ pub struct ReferenceStats {
     /// Pairs found unoccludable without rays.
     pub clear_pairs: u64,
     pub rays_cast: u64,
-    /// Rays per occludable pair, both sets: `2 k^2`.
+    /// Rays per occludable pair, both sets, value and check rule.
     pub rays_per_pair: u32,
     /// Gauss-Seidel sweeps of the solve from `E` (the first ray set's; the other two solves
     /// start next to their solution and take a few).
@@ -129,13 +131,51 @@ pub struct Reference {
     pub level: u8,
     /// `[polygon][position]`, position `y * 2^level + x` ([`NodeId::position`]).
     pub radiosity: Vec<Vec<Rgb>>,
-    /// Monte Carlo visibility error estimate: area-weighted RMS relative error, as [`compare`]
-    /// measures it, of the reference against the solve from one of its two ray sets (see the
-    /// module doc). Excludes the point-quadrature discretisation error.
+    /// The total own error estimate over all patches, `own_error.all.total` (see the module
+    /// doc): area-weighted RMS relative error, as [`compare`] measures it.
     pub error_estimate: f64,
+    /// The own error estimate in parts (visibility, quadrature, total), over all patches and
+    /// over the lit ones.
+    pub own_error: OwnError,
     pub settings: ReferenceSettings,
     pub stats: ReferenceStats,
 }
+
+/// One own error estimate, area-weighted RMS of the channel-averaged relative error.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ErrorParts {
+    /// Monte Carlo visibility: `|B_a - B_b| / 2` of the two ray sets.
+    pub visibility: f64,
+    /// Receiver quadrature: the value rule against the check rule, its noise removed, scaled
+    /// by [`QUADRATURE_SCALE`].
+    pub quadrature: f64,
+    /// `sqrt(visibility^2 + quadrature^2)`.
+    pub total: f64,
+}
+
+/// The reference's own error estimate over all patches and over the lit ones.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OwnError {
+    /// Over every patch, as [`compare`] measures.
+    pub all: ErrorParts,
+    /// Over the patches whose reference radiosity is at least [`LIT_FRACTION`] of the scene's
+    /// area-weighted mean (channels averaged), as the bench's lit measure.
+    pub lit: ErrorParts,
+}
+
+/// A patch is *lit* when its channel-averaged radiosity is at least this fraction of the
+/// scene's area-weighted mean (the bench's lit measure uses the same).
+pub const LIT_FRACTION: f64 = 1e-2;
+
+/// The factor from the RMS difference of the trapezoid and midpoint rules, `D = T - M`, to the
+/// RMS error of the combined rule `S = (2 M + T) / 3`, where the error comes from edges (a
+/// contact line or a shadow edge across the patch). Along the edge's normal each rule's error
+/// is a sawtooth of the edge's offset (a point decides a strip of width `h / k` around it), of
+/// the same RMS `sigma` for both, the trapezoid's shifted by half a period against the
+/// midpoint's: correlation -1/2. Then `RMS(D) = sqrt(3) sigma` and `RMS(S) = sigma / sqrt(3)`,
+/// a factor 1/3. Where the radiosity is smooth `S` cancels the `h^2` terms of both rules
+/// (`T` errs by -2 times `M`): the estimate is then an upper bound.
+pub const QUADRATURE_SCALE: f64 = 1.0 / 3.0;
 
 impl Reference {
     /// The radiosity of `node` of `polygon` for `node.level <= self.level`: the area-weighted
@@ -186,6 +226,14 @@ pub struct ErrorStats {
 
 /// The floor of the relative error's denominator, as a fraction of the scene's mean radiosity.
 pub const FLOOR_FRACTION: f64 = 1e-6;
+
+/// The channel-averaged signed relative difference `(x - y) / max(reference, floor)`.
+fn signed_relative(x: Rgb, y: Rgb, reference: Rgb, floor: f64) -> f64 {
+    (0..3)
+        .map(|k| (x[k] - y[k]) / reference[k].max(floor))
+        .sum::<f64>()
+        / 3.0
+}
 
 fn relative(sol: Rgb, reference: Rgb, floor: f64) -> f64 {
     let e = (0..3)
@@ -328,15 +376,23 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
     } else {
         1_000_000
     };
+    // The factor times visibility each solve uses, with `M_s` the midpoint rule and `T_s` the
+    // trapezoid rule of ray set `s`: 0, 1 `S_s = (2 M_s + T_s) / 3` of set a, b; 2 their mean
+    // (the reference); 3, 4 `M_a`, `T_a`; 5, 6 `M_b`, `T_b`.
+    let midpoint = |e: &solve::Entry, set: usize| e.form_factor * f64::from(e.visibility[set]);
+    let combined = |e: &solve::Entry, set: usize| (2.0 * midpoint(e, set) + e.check[set]) / 3.0;
     let run = |which: usize, initial: Vec<Rgb>| {
         solve::gauss_seidel(
             scene,
             &patches,
             &matrix,
             |e| match which {
-                0 => f64::from(e.visibility[0]),
-                1 => f64::from(e.visibility[1]),
-                _ => 0.5 * (f64::from(e.visibility[0]) + f64::from(e.visibility[1])),
+                0 | 1 => combined(e, which),
+                3 => midpoint(e, 0),
+                4 => e.check[0],
+                5 => midpoint(e, 1),
+                6 => e.check[1],
+                _ => 0.5 * (combined(e, 0) + combined(e, 1)),
             },
             initial,
             s.tolerance,
@@ -372,6 +428,9 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
         })
         .collect();
     let mean = run(2, start)?;
+    let [mid_a, trap_a] = [3, 4].map(|w| run(w, a.radiosity.clone()));
+    let [mid_b, trap_b] = [5, 6].map(|w| run(w, b.radiosity.clone()));
+    let (mid_a, trap_a, mid_b, trap_b) = (mid_a?, trap_a?, mid_b?, trap_b?);
     let solve_time_s = t1.elapsed().as_secs_f64();
 
     let per_polygon = 1usize << (2 * s.level);
@@ -385,23 +444,34 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
         .iter()
         .map(|r| {
             r.iter()
-                .map(|e| {
-                    e.form_factor * 0.5 * (f64::from(e.visibility[0]) + f64::from(e.visibility[1]))
-                })
+                .map(|e| 0.5 * (combined(e, 0) + combined(e, 1)))
                 .sum::<f64>()
         })
         .fold(0.0, f64::max);
-    let mut reference = Reference {
+    let k = s.receiver_points.max(1);
+    let own_error = own_error(
+        &patches,
+        [
+            &mean.radiosity,
+            &a.radiosity,
+            &mid_a.radiosity,
+            &trap_a.radiosity,
+            &mid_b.radiosity,
+            &trap_b.radiosity,
+        ],
+    );
+    Ok(Reference {
         level: s.level,
         radiosity: split(&mean.radiosity),
-        error_estimate: 0.0,
+        error_estimate: own_error.all.total,
+        own_error,
         settings: s.clone(),
         stats: ReferenceStats {
             patches: patches.len(),
             pairs: matrix.rows.iter().map(|r| r.len() as u64).sum(),
             clear_pairs: matrix.clear_pairs,
             rays_cast: matrix.rays_cast,
-            rays_per_pair: 2 * matrix.grid * matrix.grid,
+            rays_per_pair: solve::rays_per_pair(matrix.grid, k),
             sweeps: a.sweeps,
             residual_ratio: mean.residual_ratio,
             max_form_factor_sum,
@@ -409,11 +479,72 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
             solve_time_s,
             threads,
         },
+    })
+}
+
+/// The own error estimate from the solves `[mean, a, M_a, T_a, M_b, T_b]` (per patch, in patch
+/// order): the reference, the combined rule with ray set a, and the midpoint and trapezoid
+/// rules with each set.
+///
+/// - Visibility, per patch: the relative error of `B_a` against the mean ([`compare`]'s
+///   measure), i.e. `|B_a - B_b| / 2`.
+/// - Quadrature, per patch: `D_s = (B(T_s) - B(M_s)) / B` (channel-averaged, signed) for each
+///   set `s` is the rules' difference plus both rules' ray noise; the sets' noises are
+///   independent, so `D_a D_b` estimates the squared difference without the noise (unbiased,
+///   though one patch's may be negative). Its area-weighted mean, clamped at 0, square-rooted
+///   and times [`QUADRATURE_SCALE`], is the quadrature part.
+///
+/// The relative errors' floor is [`compare`]'s; lit patches as [`OwnError::lit`].
+fn own_error(patches: &[solve::Patch], b: [&[Rgb]; 6]) -> OwnError {
+    let [mean, a, mid_a, trap_a, mid_b, trap_b] = b;
+    let mean3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let area: f64 = patches.iter().map(|p| p.area).sum();
+    let weighted: f64 = patches
+        .iter()
+        .zip(mean)
+        .map(|(p, b)| p.area * mean3(*b))
+        .sum();
+    let (floor, threshold) = if area > 0.0 && weighted > 0.0 {
+        (
+            FLOOR_FRACTION * weighted / area,
+            LIT_FRACTION * weighted / area,
+        )
+    } else {
+        (f64::MIN_POSITIVE, 0.0)
     };
-    let set_a = split(&a.radiosity);
-    reference.error_estimate =
-        compare(scene, &reference, |p, n| set_a[p][n.position() as usize]).rms_rel_error;
-    Ok(reference)
+    // [all, lit]: area, sum A e_vis^2, sum A D_a D_b.
+    let mut sums = [[0.0f64; 3]; 2];
+    for (j, p) in patches.iter().enumerate() {
+        let r = mean[j];
+        let vis = relative(a[j], r, floor);
+        let da = signed_relative(trap_a[j], mid_a[j], r, floor);
+        let db = signed_relative(trap_b[j], mid_b[j], r, floor);
+        let lit = mean3(r) >= threshold;
+        for (which, s) in sums.iter_mut().enumerate() {
+            if which == 1 && !lit {
+                continue;
+            }
+            s[0] += p.area;
+            s[1] += p.area * vis * vis;
+            s[2] += p.area * da * db;
+        }
+    }
+    let parts = |[area, vis, quad]: [f64; 3]| {
+        if area <= 0.0 {
+            return ErrorParts::default();
+        }
+        let visibility = (vis / area).sqrt();
+        let quadrature = QUADRATURE_SCALE * (quad / area).max(0.0).sqrt();
+        ErrorParts {
+            visibility,
+            quadrature,
+            total: visibility.hypot(quadrature),
+        }
+    };
+    OwnError {
+        all: parts(sums[0]),
+        lit: parts(sums[1]),
+    }
 }
 
 fn validate(scene: &Scene, s: &ReferenceSettings) -> Result<()> {

@@ -2,7 +2,11 @@
 //!
 //! Patches are the nodes of one fixed level on every polygon. Row `j` of the matrix holds, for
 //! every shooter patch `i` that receiver `j` sees, the analytic point-to-polygon factor from
-//! `j`'s centre to `i` and two visibility fractions from two independent stratified ray sets.
+//! `j`'s midpoint rule (`k x k` sub-patch centres) to `i` and two visibility fractions from two
+//! independent stratified ray sets, plus the factor times visibility of `j`'s trapezoid rule
+//! (`(k + 1) x (k + 1)` points on the sub-patch corners, those on the patch's boundary inset a
+//! hair) with its own rays, per set. The reference combines the two rules; their difference is
+//! its quadrature error estimate (see the module doc of `reference`).
 //! The solve is Gauss-Seidel on `B = E + rho * sum_i F(j->i) V(j,i) B_i`; it stops when the
 //! residual power `sum_j A_j |E_j + rho_j sum_i F V B_i - B_j|` (the unshot power of a shooting
 //! method standing at this `B`) is below the tolerance times the emitted power.
@@ -51,10 +55,14 @@ pub fn patches(scene: &Scene, level: u8) -> Vec<Patch> {
 #[derive(Clone, Copy, Debug)]
 pub struct Entry {
     pub shooter: u32,
-    /// Unoccluded point-to-patch form factor `F(centre_j -> A_i)`, > 0.
+    /// Unoccluded point-to-patch form factor `F(x -> A_i)` averaged over the value rule's
+    /// points `x` of receiver `j`, >= 0 (0 only where the check rule alone sees `i`).
     pub form_factor: f64,
-    /// Visible fraction from the two independent ray sets.
+    /// Visible fraction from the two independent ray sets (0 where `form_factor` is 0).
     pub visibility: [f32; 2],
+    /// The trapezoid rule's form factor times visibility, one per ray set (its own rays, its
+    /// own random streams).
+    pub check: [f64; 2],
 }
 
 /// The form-factor matrix, row `j` = receiver `j`.
@@ -76,6 +84,23 @@ pub struct MatrixSettings {
     /// `k`: receivers are valued at `k x k` sub-patch centres (1: the centre).
     pub receiver_points: u32,
 }
+
+/// Visibility rays per set from each point of the value rule (`k x k` points) and of the check
+/// rule (`(k + 1) x (k + 1)`): the pair's `grid x grid` split over each rule's points, at least
+/// 1, so each rule casts about `grid^2` rays per set.
+pub fn point_grids(grid: u32, k: u32) -> (u32, u32) {
+    ((grid / k).max(1), (grid / (k + 1)).max(1))
+}
+
+/// Rays per occludable pair, both sets and both rules.
+pub fn rays_per_pair(grid: u32, k: u32) -> u32 {
+    let (gv, gc) = point_grids(grid, k);
+    2 * (k * k * gv * gv + (k + 1) * (k + 1) * gc * gc)
+}
+
+/// How far inside the patch the check rule's boundary points sit, as a fraction of its side:
+/// off shared edges and contact lines, so a point is never exactly on another polygon.
+const BOUNDARY_INSET: f64 = 1e-6;
 
 /// splitmix64: a small, good, seedable generator; one stream per (set, receiver, shooter), so
 /// the matrix does not depend on the thread count.
@@ -190,24 +215,32 @@ impl Context<'_> {
         let r = &self.patches[j];
         let mut row = Vec::new();
         let mut scratch = Vec::new();
-        // The receiver's quadrature points: sub-patch centres (just the centre when k = 1).
+        // The receiver's quadrature points: the midpoint rule's `k x k` sub-patch centres
+        // (just the centre when k = 1), then the trapezoid rule's `(k + 1) x (k + 1)` sub-patch
+        // corners with their weights.
         let k = self.settings.receiver_points.max(1);
-        let points: Vec<DVec3> = if k == 1 {
-            vec![r.centre]
-        } else {
-            let poly = &self.scene.polygons[r.polygon as usize];
-            let (u0, v0, u1, v1) = r.node.uv_rect();
-            (0..k * k)
-                .map(|m| {
-                    let (a, b) = (f64::from(m % k) + 0.5, f64::from(m / k) + 0.5);
-                    poly.point(
-                        u0 + (u1 - u0) * a / f64::from(k),
-                        v0 + (v1 - v0) * b / f64::from(k),
-                    )
-                })
-                .collect()
+        let poly = &self.scene.polygons[r.polygon as usize];
+        let (u0, v0, u1, v1) = r.node.uv_rect();
+        let at = |a: f64, b: f64| poly.point(u0 + (u1 - u0) * a, v0 + (v1 - v0) * b);
+        let kf = f64::from(k);
+        let mut points: Vec<(DVec3, f64)> = (0..k * k)
+            .map(|q| {
+                let (a, b) = (f64::from(q % k) + 0.5, f64::from(q / k) + 0.5);
+                (at(a / kf, b / kf), 1.0 / (kf * kf))
+            })
+            .collect();
+        let n = k + 1;
+        let node = |i: u32| {
+            let t = f64::from(i) / kf;
+            let w = if i == 0 || i == k { 0.5 } else { 1.0 } / kf;
+            (BOUNDARY_INSET + (1.0 - 2.0 * BOUNDARY_INSET) * t, w)
         };
-        let grid = (self.settings.grid / k).max(1);
+        points.extend((0..n * n).map(|q| {
+            let ((a, wa), (b, wb)) = (node(q % n), node(q / n));
+            (at(a, b), wa * wb)
+        }));
+        let values = (k * k) as usize;
+        let (grid_value, grid_check) = point_grids(self.settings.grid, k);
         for (q, shooter) in self.scene.polygons.iter().enumerate() {
             if q as u32 == r.polygon || !faces(r, shooter) {
                 continue;
@@ -215,28 +248,43 @@ impl Context<'_> {
             let base = q * self.per_polygon;
             for i in base..base + self.per_polygon {
                 let s = &self.patches[i];
-                let (mut f_sum, mut seen) = (0.0, [0.0f64; 2]);
-                for (m, &x) in points.iter().enumerate() {
+                // [value rule, check rule]: unoccluded factor sum, factor times visibility per set.
+                let (mut f_sum, mut seen) = ([0.0; 2], [[0.0f64; 2]; 2]);
+                for (p, &(x, weight)) in points.iter().enumerate() {
                     let f = point_to_polygon(x, r.normal, &s.corners);
                     debug_assert!(f.is_finite(), "form factor {f} from patch {j} to patch {i}");
                     // Back-facing (negative) or below the horizon (0): no transfer; NaN is not > 0 either.
                     if f.is_nan() || f <= 0.0 {
                         continue;
                     }
-                    let stream = (j * points.len() + m) as u64;
+                    let (which, grid) = if p < values {
+                        (0, grid_value)
+                    } else {
+                        (1, grid_check)
+                    };
+                    let stream = (j * points.len() + p) as u64;
                     let v = self.visibility(x, stream, j, i, grid, &mut scratch, clear, rays);
-                    f_sum += f;
-                    seen[0] += f * f64::from(v[0]);
-                    seen[1] += f * f64::from(v[1]);
+                    let f = weight * f;
+                    f_sum[which] += f;
+                    seen[which][0] += f * f64::from(v[0]);
+                    seen[which][1] += f * f64::from(v[1]);
                 }
-                if f_sum <= 0.0 {
+                if f_sum[0] <= 0.0 && f_sum[1] <= 0.0 {
                     continue;
                 }
+                let fraction = |x: f64| {
+                    if f_sum[0] > 0.0 {
+                        (x / f_sum[0]) as f32
+                    } else {
+                        0.0
+                    }
+                };
                 // Mean form factor over the points, visibility weighted by each point's share.
                 row.push(Entry {
                     shooter: i as u32,
-                    form_factor: f_sum / points.len() as f64,
-                    visibility: [(seen[0] / f_sum) as f32, (seen[1] / f_sum) as f32],
+                    form_factor: f_sum[0],
+                    visibility: [fraction(seen[0][0]), fraction(seen[0][1])],
+                    check: seen[1],
                 });
             }
         }
@@ -341,13 +389,14 @@ pub struct Solution {
     pub residual_ratio: f64,
 }
 
-/// Solves `B = E + rho * sum F V B` by Gauss-Seidel, `V` chosen by `weight`, from `initial`.
+/// Solves `B = E + rho * sum F V B` by Gauss-Seidel, `F V` of an entry given by `factor`, from
+/// `initial`.
 /// Err carries the residual ratio reached when `max_sweeps` ran out.
 pub fn gauss_seidel(
     scene: &Scene,
     patches: &[Patch],
     matrix: &Matrix,
-    weight: impl Fn(&Entry) -> f64,
+    factor: impl Fn(&Entry) -> f64,
     initial: Vec<Rgb>,
     tolerance: f64,
     max_sweeps: u32,
@@ -372,7 +421,7 @@ pub fn gauss_seidel(
     let gather = |b: &[Rgb], j: usize| {
         let mut s = [0.0; 3];
         for e in &matrix.rows[j] {
-            let f = e.form_factor * weight(e);
+            let f = factor(e);
             let bi = &b[e.shooter as usize];
             for k in 0..3 {
                 s[k] += f * bi[k];

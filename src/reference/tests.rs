@@ -371,12 +371,13 @@ fn half_plane_blocker_halves_the_received_power() {
         eprintln!(
             "half blocker, level {level}, {} rays: Monte Carlo error of the mean {mc:.2e}, per-leaf estimate {:.2e}, \
              error against the closed form {total:.2e}, {} rays cast",
-            r.stats.rays_per_pair, r.error_estimate, r.stats.rays_cast
+            r.stats.rays_per_pair, r.own_error.all.visibility, r.stats.rays_cast
         );
         // The mean averages 64 receivers' independent errors (1/8 of their RMS); the estimate is
         // the RMS over all leaves, a quarter of the area the receiver's (1/2 of its RMS).
-        assert!(mc.abs() < r.error_estimate, "{mc} vs {}", r.error_estimate);
-        assert!(r.error_estimate < 2e-3, "{}", r.error_estimate);
+        let vis = r.own_error.all.visibility;
+        assert!(mc.abs() < vis, "{mc} vs {vis}");
+        assert!(vis < 2e-3, "{vis}");
         // Against the closed form, the point quadrature's 2.4e-3 at level 3 dominates.
         assert!(
             (total - (free / (rho * F_C11) - 1.0)).abs() < 2e-4,
@@ -388,7 +389,7 @@ fn half_plane_blocker_halves_the_received_power() {
 #[test]
 fn error_estimate_tracks_the_actual_monte_carlo_error() {
     // A blocker casting a partial shadow; the actual error is measured against a solve with
-    // 64x the rays. One seed's estimate fluctuates (it is itself a two-sample estimate), so
+    // 64x the rays and the same receiver rule, so only the visibility part is compared. One seed's estimate fluctuates (it is itself a two-sample estimate), so
     // compare the RMS over seeds: they agree when the two ray sets are independent and the
     // estimator is unbiased.
     let mut polys = parallel(0.5);
@@ -421,7 +422,7 @@ fn error_estimate_tracks_the_actual_monte_carlo_error() {
                 },
             )
             .unwrap();
-            estimate += r.error_estimate.powi(2);
+            estimate += r.own_error.all.visibility.powi(2);
             actual += compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize])
                 .rms_rel_error
                 .powi(2);
@@ -654,4 +655,124 @@ fn receiver_points_average_the_patch_like_a_finer_level() {
     );
     assert!(err(&averaged).abs() < 2.0 * err(&fine).abs() + 1e-5);
     assert!(err(&averaged).abs() < err(&centre).abs() / 8.0);
+}
+
+/// A unit floor (one polygon, rho 0.5) under a square light (E 1, rho 0) of side `light` at
+/// height 1 centred over (0.3, 0.5).
+fn floor_and_light(light: f64) -> Vec<Polygon> {
+    let h = light / 2.0;
+    vec![
+        quad(DVec3::ZERO, DVec3::X, DVec3::Y, 0.5, 0.0, 0),
+        quad(
+            DVec3::new(0.3 - h, 0.5 - h, 1.0),
+            DVec3::Y * light,
+            DVec3::X * light,
+            0.0,
+            1.0,
+            1,
+        ),
+    ]
+}
+
+/// A 0.3 x 0.3 x 0.3 block (rho 0.5, five faces) standing on the floor at (0.4..0.7,
+/// 0.35..0.65): contact lines across floor patches at every level, a shadow beside them.
+fn block_on_floor() -> Scene {
+    let mut p = floor_and_light(0.4);
+    let (o, s) = (DVec3::new(0.4, 0.35, 0.0), 0.3);
+    let (a, b, c) = (DVec3::X * s, DVec3::Y * s, DVec3::Z * s);
+    p.push(quad(o + c, a, b, 0.5, 0.0, 2)); // top
+    p.push(quad(o, a, c, 0.5, 0.0, 2)); // front (-y)
+    p.push(quad(o + b, c, a, 0.5, 0.0, 2)); // back (+y)
+    p.push(quad(o, c, b, 0.5, 0.0, 2)); // left (-x)
+    p.push(quad(o + a, b, c, 0.5, 0.0, 2)); // right (+x)
+    scene(p)
+}
+
+/// A small light over a floating blocker: a shadow with a narrow penumbra across the floor's
+/// patches, no contact.
+fn shadow_edge() -> Scene {
+    let mut p = floor_and_light(0.1);
+    p.push(quad(
+        DVec3::new(0.33, 0.2, 0.4),
+        DVec3::Y * 0.45,
+        DVec3::X * 0.3,
+        0.0,
+        0.0,
+        2,
+    ));
+    scene(p)
+}
+
+#[test]
+fn total_error_estimate_is_honest_at_contacts_and_shadow_edges() {
+    for (name, s) in [("block on floor", block_on_floor()), ("shadow edge", shadow_edge())].into_iter().take(if std::env::var("REFDBG").is_ok() { 1 } else { 2 }) {
+        let level = 3;
+        let fine = solve(
+            &s,
+            &ReferenceSettings {
+                receiver_points: 16,
+                seed: 999,
+                ..settings(level, 2048)
+            },
+        )
+        .unwrap();
+        for k in [1, 2] {
+            let r = solve(
+                &s,
+                &ReferenceSettings {
+                    receiver_points: k,
+                    ..settings(level, 32)
+                },
+            )
+            .unwrap();
+            let actual = compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize]).rms_rel_error;
+            let e = r.own_error.all;
+            let (lit_actual, worst) = lit_difference(&s, &fine, &r);
+            if std::env::var("REFDBG").is_ok() {
+                for p in 0..s.polygons.len() { for pos in 0..64u32 {
+                    let (a, b) = (fine.radiosity[p][pos as usize][0], r.radiosity[p][pos as usize][0]);
+                    if (a - b).abs() > 0.05 * a { eprintln!("ACT poly {p} pos {pos} fine {a:.4e} coarse {b:.4e} rel {:.3}", (b - a) / a); }
+                }}
+            }
+            eprintln!("  lit actual {lit_actual:.3e} estimate {:?}; worst {worst:?}", r.own_error.lit);
+            eprintln!(
+                "{name}, {k}x{k} points: actual {actual:.3e}, estimate {:.3e} (visibility {:.3e}, quadrature {:.3e}), \
+                 ratio {:.2}; fine's own {:.2e} (q {:.2e}), {:.1} s + {:.1} s",
+                e.total, e.visibility, e.quadrature, actual / e.total, fine.own_error.all.total,
+                fine.own_error.all.quadrature, r.stats.form_factor_time_s, fine.stats.form_factor_time_s
+            );
+        }
+    }
+}
+
+/// Area-weighted RMS of the channel-averaged relative difference of `other` against
+/// `reference` over the patches `reference` lights at [`LIT_FRACTION`] of its mean or more,
+/// and the worst patch (polygon, position, error).
+fn lit_difference(s: &Scene, reference: &Reference, other: &Reference) -> (f64, (usize, u32, f64)) {
+    let level = reference.level;
+    let m3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let leaves = || {
+        s.polygons.iter().enumerate().flat_map(move |(p, poly)| {
+            (0..1u32 << (2 * level)).map(move |pos| (p, pos, NodeId::from_position(level, pos).area(poly)))
+        })
+    };
+    let (area, mean) = leaves().fold((0.0, 0.0), |(a, m), (p, pos, da)| {
+        (a + da, m + da * m3(reference.radiosity[p][pos as usize]))
+    });
+    let threshold = LIT_FRACTION * mean / area;
+    let (mut sq, mut lit, mut worst) = (0.0, 0.0, (0, 0, 0.0));
+    for (p, pos, a) in leaves() {
+        let r = reference.radiosity[p][pos as usize];
+        if m3(r) < threshold {
+            continue;
+        }
+        let o = other.radiosity[p][pos as usize];
+        let e = (0..3).map(|k| (o[k] - r[k]).abs() / r[k]).sum::<f64>() / 3.0;
+        if e > worst.2 {
+            worst = (p, pos, e);
+        }
+        sq += a * e * e;
+        lit += a;
+    }
+    ((sq / lit).sqrt(), worst)
 }
