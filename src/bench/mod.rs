@@ -23,8 +23,8 @@
 //!   Where the reference is dark (its denominator floor is 1e-6 of the scene's mean) any light
 //!   the solution puts there counts a relative error of up to ~1e6, so a few patches can
 //!   dominate. In the Cornell box they are the floor patches whose centre lies under a block and
-//!   the ceiling patches behind the light: the reference takes each patch's value at its centre
-//!   (0 there), while the solution's pulled mean includes the lit part of the patch.
+//!   the ceiling patches behind the light: the reference values each patch from a few points in
+//!   it (all dark there), while the solution's pulled mean includes the lit part of the patch.
 //! - **lit patches** ([`lit_error`]): the same over the reference patches whose radiosity is at
 //!   least [`LIT_FRACTION`] of the scene's mean, with the excluded (dark) area reported.
 //!

@@ -125,8 +125,8 @@ impl BenchSettings {
 
     /// The finest level up to 4 (quick: 3) whose patches stay within
     /// [`REFERENCE_PATCH_BUDGET`], with 256 visibility rays per pair (quick: 128), receivers
-    /// averaged over 2^(5 - level) squared points (at most 8 x 8): on the Cornell box level 4
-    /// with 2 x 2 points.
+    /// averaged over 2^(5 - level) squared points (at most 8 x 8) and their corners: on the
+    /// Cornell box level 4 with 2 x 2 points.
     pub fn default_reference(scene: &Scene, quick: bool) -> ReferenceSettings {
         let n = scene.polygons.len().max(1);
         let top = if quick { 3 } else { 4 };

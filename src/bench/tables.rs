@@ -325,7 +325,7 @@ pub fn markdown(s: &BenchSummary) -> String {
          area is dark and left out there). Over all patches, patches the reference leaves dark \
          while the solution's patch mean is lit count relative errors up to 1e6 and can dominate \
          (in the Cornell box: floor patches whose centre lies under a block, the ceiling behind \
-         the light), because the reference takes a patch's value at its centre.\n",
+         the light), because the reference values a patch from a few points in it (its own estimate covers that).\n",
         pct(LIT_FRACTION),
         pct(dark_area(s))
     );

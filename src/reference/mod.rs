@@ -5,33 +5,51 @@
 //! - **Patches**: every polygon uniformly subdivided to one fixed `level`; the patches are the
 //!   [`NodeId`]s of that level.
 //! - **Form factors**: `F(j -> i)` from receiver patch `j` to shooter patch `i` is the analytic
-//!   point-to-polygon factor at `j`'s centre times a visible fraction from rays cast against
-//!   every polygon of the scene (a BVH, `bvh.rs`). The rays run from `j`'s centre, lifted off
-//!   its surface by a tiny epsilon, to jittered stratified points on `i`; each ray counts with
-//!   the point-to-area kernel at its sample, so the fraction is one of form factor, not of area.
-//!   Pairs whose shaft no other polygon can cross take visibility 1 without rays.
+//!   point-to-polygon factor at points of `j` times a visible fraction from rays cast against
+//!   every polygon of the scene (a BVH, `bvh.rs`), averaged over `j` by two rules of
+//!   `k = receiver_points`: the midpoint rule `M` (the centres of `k x k` sub-patches) and the
+//!   trapezoid rule `T` (their `(k + 1) x (k + 1)` corners, those on the patch's boundary inset
+//!   by 1e-6 of its side), each point with its own rays. The reference uses `S = (2 M + T) / 3`,
+//!   which cancels both rules' `h^2` error terms where the kernel is smooth (the error falls
+//!   16x per level) and errs by `1/sqrt(3)` of `M` alone across an edge (see below). The
+//!   rays run from the point, lifted off its surface by a tiny epsilon, to jittered stratified
+//!   points on `i`; each ray counts with the point-to-area kernel at its sample, so the fraction
+//!   is one of form factor, not of area. Pairs whose shaft no other polygon can cross take
+//!   visibility 1 without rays.
 //! - **Solve**: Gauss-Seidel on `B = E + rho * sum_i F(j->i) B_i` until the residual power (the
 //!   unshot power of a shooting method at that `B`) is below `tolerance` times the emitted
 //!   power.
-//! - **Own error**: two independent ray sets of `rays/2` each give solutions `B_a`, `B_b`; the
-//!   reference is the solve with their mean visibility. [`Reference::error_estimate`] is the
-//!   area-weighted RMS relative difference (as [`compare`] measures it) between `B_a` and the
-//!   reference, i.e. `|B_a - B_b| / 2`: the expected Monte Carlo visibility error of the mean of
-//!   two independent estimates. It does not include the discretisation error of the point
-//!   (receiver-centre) quadrature, which is O(h^2) in the patch size `h` where visibility is
-//!   smooth; the tests measure that separately on closed forms.
+//! - **Own error** ([`Reference::own_error`], area-weighted RMS relative as [`compare`]
+//!   measures, over all patches and over the lit ones), two parts:
+//!   - *visibility*: two independent ray sets of `rays/2` each give solutions `B_a`, `B_b`; the
+//!     reference is the solve with their mean, and the part is `|B_a - B_b| / 2` (the RMS of
+//!     `B_a` against the reference), the expected Monte Carlo error of the mean of two
+//!     independent estimates.
+//!   - *quadrature*: where a patch straddles a contact line (a block standing on a floor that
+//!     is one polygon) or a shadow edge, its points decide strips of it: the error is `O(h / k)`
+//!     there, tens of percent of the patch's value. The solves with `M` and with `T` alone
+//!     differ by `D` per patch; per set, `D` also holds both rules' ray noise, which the
+//!     product `D_a D_b` of the two independent sets removes (in the mean). The part is
+//!     `sqrt(mean of D_a D_b)` times [`QUADRATURE_SCALE`] = 1/3, the RMS ratio of the error of
+//!     `S` to `D` for an edge at a random offset (an upper bound where the radiosity is smooth).
+//!   - the *total*, `sqrt(visibility^2 + quadrature^2)`, is [`Reference::error_estimate`].
+//!     `total_error_estimate_is_honest_at_contacts_and_shadow_edges` checks it against a
+//!     16 x 16-point reference: actual / estimate 0.39 to 1.12.
 //!
-//! Results are deterministic: each patch pair has its own random stream, independent of the
-//! thread count.
+//!   The cost: both rules' rays, about twice the rays of the midpoint rule alone, and seven
+//!   solves (`S_a`, `S_b`, their mean, `M_a`, `T_a`, `M_b`, `T_b`; all but the first start next
+//!   to their solution).
 //!
-//! Measured accuracy (the tests): parallel unit squares at gap 1 (C-11) are off by 9.6e-3,
-//! 2.4e-3, 5.9e-4 at levels 2, 3, 4 (h^2; Richardson 2e-6); perpendicular ones (C-14) by
-//! -2.4e-3, -5.9e-4, -1.5e-4. A closed cube with uniform `E` gives `E / (1 - rho)` to the solve
-//! tolerance (point factors from inside sum to 1 to 1e-15). Point factors are not exactly
-//! reciprocal: the power balance of a closed 3 x 0.5 x 1 box is off by 2.6e-3, 1.2e-3, 4.4e-4
-//! at levels 2-4. Where a polygon's patch straddles a contact line (a block standing on a floor
-//! that is one polygon) the centre decides the whole patch: there the error is O(h), as it is
-//! for the GPU's leaves at the same level.
+//! Results are deterministic: each (set, receiver point, shooter patch) has its own random
+//! stream, independent of the thread count.
+//!
+//! Measured accuracy (the tests): parallel unit squares at gap 1 (C-11) are off by 8.6e-5,
+//! 5.3e-6, 3.3e-7 at levels 2, 3, 4 with 1 x 1 points (h^4; Richardson 5e-10; the midpoint rule
+//! alone gave 9.6e-3, 2.4e-3, 5.9e-4); perpendicular ones (C-14) by -2.1e-5, -1.3e-6, -8.3e-8.
+//! A closed cube with uniform `E` gives `E / (1 - rho)` to the solve tolerance (point factors
+//! from inside sum to 1 to 1e-15). Point factors are not exactly reciprocal; the power balance
+//! of a closed 3 x 0.5 x 1 box shows it, falling with the level. On the shipped scenes at the
+//! bench's settings the quadrature part dominates by far (docs/method.md, section 2.4).
 
 mod bvh;
 mod solve;

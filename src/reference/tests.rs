@@ -180,8 +180,9 @@ fn hull_candidates_hold_every_blocker() {
     );
 }
 
-/// Point-centre quadrature on the receiver converges as h^2: the error falls 4x per level and
-/// Richardson extrapolation lands on the closed form. Returns the errors (level 2, 3, 4).
+/// The receiver quadrature (centre and corners, `(2 M + T) / 3`, at 1 x 1 points) converges as
+/// h^4 where the kernel is smooth: the error falls 16x per level and Richardson extrapolation
+/// lands on the closed form. Returns the errors (level 2, 3, 4).
 fn convergence(polys: Vec<Polygon>, exact: f64, rho: f64) -> [f64; 3] {
     let s = scene(polys);
     [2u8, 3, 4].map(|level| {
@@ -194,14 +195,15 @@ fn convergence(polys: Vec<Polygon>, exact: f64, rho: f64) -> [f64; 3] {
 fn parallel_squares_match_c11() {
     let e = convergence(parallel(0.5), F_C11, 0.5);
     eprintln!("parallel squares, relative error at levels 2,3,4: {e:?}");
-    // Midpoint rule: error ~ C h^2, the ratio per halving 4 up to higher-order terms.
+    // The combined rule cancels the midpoint and trapezoid rules' h^2 terms: error ~ C h^4,
+    // the ratio per halving 16 up to higher-order terms (measured 16.2).
     for w in e.windows(2) {
         let ratio = w[0] / w[1];
-        assert!((3.8..4.2).contains(&ratio), "ratio {ratio} in {e:?}");
+        assert!((15.0..17.5).contains(&ratio), "ratio {ratio} in {e:?}");
     }
-    let richardson = (4.0 * e[2] - e[1]) / 3.0;
-    assert!(richardson.abs() < 2e-5, "extrapolated error {richardson:e}");
-    assert!(e[1].abs() < 3e-3, "{e:?}");
+    let richardson = (16.0 * e[2] - e[1]) / 15.0;
+    assert!(richardson.abs() < 1e-8, "extrapolated error {richardson:e}");
+    assert!(e[1].abs() < 1e-5, "{e:?}");
 }
 
 #[test]
@@ -214,11 +216,11 @@ fn perpendicular_squares_match_c14() {
     eprintln!("perpendicular squares, relative error at levels 2,3,4: {e:?}");
     for w in e.windows(2) {
         let ratio = w[0] / w[1];
-        assert!((3.0..4.5).contains(&ratio), "ratio {ratio} in {e:?}");
+        assert!((15.0..17.5).contains(&ratio), "ratio {ratio} in {e:?}");
     }
-    let richardson = (4.0 * e[2] - e[1]) / 3.0;
-    assert!(richardson.abs() < 3e-4, "extrapolated error {richardson:e}");
-    assert!(e[1].abs() < 1e-2, "{e:?}");
+    let richardson = (16.0 * e[2] - e[1]) / 15.0;
+    assert!(richardson.abs() < 1e-8, "extrapolated error {richardson:e}");
+    assert!(e[1].abs() < 1e-5, "{e:?}");
 }
 
 /// The unit cube's six faces, fronts inward.
@@ -378,7 +380,8 @@ fn half_plane_blocker_halves_the_received_power() {
         let vis = r.own_error.all.visibility;
         assert!(mc.abs() < vis, "{mc} vs {vis}");
         assert!(vis < 2e-3, "{vis}");
-        // Against the closed form, the point quadrature's 2.4e-3 at level 3 dominates.
+        // Against the closed form the receiver quadrature's error (5e-6 at level 3) is the
+        // unblocked solve's too: the difference is the Monte Carlo error.
         assert!(
             (total - (free / (rho * F_C11) - 1.0)).abs() < 2e-4,
             "{total}"
@@ -630,9 +633,10 @@ fn cornell_timing() {
     }
 }
 
-/// Receiver quadrature: valuing each level-2 receiver patch at 4 x 4 sub-patch centres is the
-/// midpoint rule at level 4 over the receiver, so its error must match level 4's (5.9e-4 for
-/// C-11, ~16x below level 2's 9.6e-3), to within the level-4 error itself.
+/// Receiver quadrature: valuing each level-2 receiver patch at 4 x 4 sub-patch centres and
+/// 5 x 5 corners is the combined rule at level 4 over the receiver, so its error must match
+/// level 4's (3.3e-7 for C-11, ~256x below level 2's 8.6e-5), to within the level-4 error
+/// itself.
 #[test]
 fn receiver_points_average_the_patch_like_a_finer_level() {
     let s = scene(parallel(0.5));
@@ -657,14 +661,14 @@ fn receiver_points_average_the_patch_like_a_finer_level() {
     assert!(err(&averaged).abs() < err(&centre).abs() / 8.0);
 }
 
-/// A unit floor (one polygon, rho 0.5) under a square light (E 1, rho 0) of side `light` at
-/// height 1 centred over (0.3, 0.5).
+/// A unit floor (one polygon, rho 0.5) under a centred square light (E 1, rho 0) of side
+/// `light` at height 1.
 fn floor_and_light(light: f64) -> Vec<Polygon> {
-    let h = light / 2.0;
+    let h = 0.5 - light / 2.0;
     vec![
         quad(DVec3::ZERO, DVec3::X, DVec3::Y, 0.5, 0.0, 0),
         quad(
-            DVec3::new(0.3 - h, 0.5 - h, 1.0),
+            DVec3::new(h, h, 1.0),
             DVec3::Y * light,
             DVec3::X * light,
             0.0,
@@ -674,45 +678,65 @@ fn floor_and_light(light: f64) -> Vec<Polygon> {
     ]
 }
 
-/// A 0.3 x 0.3 x 0.3 block (rho 0.5, five faces) standing on the floor at (0.4..0.7,
-/// 0.35..0.65): contact lines across floor patches at every level, a shadow beside them.
-fn block_on_floor() -> Scene {
-    let mut p = floor_and_light(0.4);
-    let (o, s) = (DVec3::new(0.4, 0.35, 0.0), 0.3);
+/// Corners (x, y) of the blocks or blockers: offsets against the patch grid that differ, so
+/// the edges cross patches at many fractions of their width.
+const SPOTS: [(f64, f64); 4] = [(0.07, 0.11), (0.58, 0.16), (0.13, 0.61), (0.66, 0.69)];
+
+/// Four 0.15 x 0.15 x 0.15 blocks (rho 0.5, five faces) standing on the floor: contact lines
+/// across floor patches, with a shadow beside each.
+fn blocks_on_floor() -> Scene {
+    let mut p = floor_and_light(0.5);
+    let s = 0.15;
     let (a, b, c) = (DVec3::X * s, DVec3::Y * s, DVec3::Z * s);
-    p.push(quad(o + c, a, b, 0.5, 0.0, 2)); // top
-    p.push(quad(o, a, c, 0.5, 0.0, 2)); // front (-y)
-    p.push(quad(o + b, c, a, 0.5, 0.0, 2)); // back (+y)
-    p.push(quad(o, c, b, 0.5, 0.0, 2)); // left (-x)
-    p.push(quad(o + a, b, c, 0.5, 0.0, 2)); // right (+x)
+    for (n, &(x, y)) in SPOTS.iter().enumerate() {
+        let o = DVec3::new(x, y, 0.0);
+        p.push(quad(o + c, a, b, 0.5, 0.0, 2 + n)); // top
+        p.push(quad(o, a, c, 0.5, 0.0, 2 + n)); // front (-y)
+        p.push(quad(o + b, c, a, 0.5, 0.0, 2 + n)); // back (+y)
+        p.push(quad(o, c, b, 0.5, 0.0, 2 + n)); // left (-x)
+        p.push(quad(o + a, b, c, 0.5, 0.0, 2 + n)); // right (+x)
+    }
     scene(p)
 }
 
-/// A small light over a floating blocker: a shadow with a narrow penumbra across the floor's
-/// patches, no contact.
-fn shadow_edge() -> Scene {
+/// A small light over four floating blockers (rho 0, facing down) at height 0.4: shadows with
+/// narrow penumbras across the floor's patches, no contact.
+fn shadow_edges() -> Scene {
     let mut p = floor_and_light(0.1);
-    p.push(quad(
-        DVec3::new(0.33, 0.2, 0.4),
-        DVec3::Y * 0.45,
-        DVec3::X * 0.3,
-        0.0,
-        0.0,
-        2,
-    ));
+    for (n, &(x, y)) in SPOTS.iter().enumerate() {
+        let o = DVec3::new(0.5 + 0.6 * (x - 0.5), 0.5 + 0.6 * (y - 0.5), 0.4);
+        p.push(quad(o, DVec3::Y * 0.12, DVec3::X * 0.15, 0.0, 0.0, 2 + n));
+    }
     scene(p)
 }
 
+/// The total own error estimate (visibility and quadrature) against the actual error, measured
+/// against an independent finer reference at the same level: 16 x 16 receiver points, 1024 rays
+/// per pair, another seed. At contact lines (a polygon standing on a floor that is one polygon)
+/// and shadow edges the receiver quadrature dominates: the visibility part alone is 3 to 40
+/// times too small here.
+///
+/// Bounds, from measurement and from the model behind [`QUADRATURE_SCALE`]: actual/estimate
+/// measured 0.39 to 1.12 (all and lit patches, 1 x 1 and 2 x 2 points). The scale assumes each
+/// patch's error comes from an edge at a random offset; where the radiosity is smooth, or an
+/// edge sits at an offset both rules treat alike, the estimate is larger than the error (an
+/// upper bound, by up to 3 for smooth parts). So the test asks `estimate / 5 <= actual <= 2 x
+/// estimate`: a missing quadrature part (the old estimate, the visibility part alone) fails the
+/// upper bound, an estimate inflated tenfold the lower one. The finer reference's own estimate
+/// must be at most a third of the coarse one's, so that it stands in for the truth.
 #[test]
 fn total_error_estimate_is_honest_at_contacts_and_shadow_edges() {
-    for (name, s) in [("block on floor", block_on_floor()), ("shadow edge", shadow_edge())].into_iter().take(if std::env::var("REFDBG").is_ok() { 1 } else { 2 }) {
-        let level = 3;
+    let level = 2;
+    for (name, s) in [
+        ("blocks on floor", blocks_on_floor()),
+        ("shadow edges", shadow_edges()),
+    ] {
         let fine = solve(
             &s,
             &ReferenceSettings {
                 receiver_points: 16,
                 seed: 999,
-                ..settings(level, 2048)
+                ..settings(level, 1024)
             },
         )
         .unwrap();
@@ -725,22 +749,38 @@ fn total_error_estimate_is_honest_at_contacts_and_shadow_edges() {
                 },
             )
             .unwrap();
-            let actual = compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize]).rms_rel_error;
-            let e = r.own_error.all;
-            let (lit_actual, worst) = lit_difference(&s, &fine, &r);
-            if std::env::var("REFDBG").is_ok() {
-                for p in 0..s.polygons.len() { for pos in 0..64u32 {
-                    let (a, b) = (fine.radiosity[p][pos as usize][0], r.radiosity[p][pos as usize][0]);
-                    if (a - b).abs() > 0.05 * a { eprintln!("ACT poly {p} pos {pos} fine {a:.4e} coarse {b:.4e} rel {:.3}", (b - a) / a); }
-                }}
-            }
-            eprintln!("  lit actual {lit_actual:.3e} estimate {:?}; worst {worst:?}", r.own_error.lit);
+            let all =
+                compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize]).rms_rel_error;
+            let (lit, worst) = lit_difference(&s, &fine, &r);
+            let (e, el) = (r.own_error.all, r.own_error.lit);
             eprintln!(
-                "{name}, {k}x{k} points: actual {actual:.3e}, estimate {:.3e} (visibility {:.3e}, quadrature {:.3e}), \
-                 ratio {:.2}; fine's own {:.2e} (q {:.2e}), {:.1} s + {:.1} s",
-                e.total, e.visibility, e.quadrature, actual / e.total, fine.own_error.all.total,
-                fine.own_error.all.quadrature, r.stats.form_factor_time_s, fine.stats.form_factor_time_s
+                "{name}, {k}x{k} points: all patches: actual {all:.3e}, estimate {:.3e} (visibility {:.3e}, \
+                 quadrature {:.3e}), actual/estimate {:.2}; lit: actual {lit:.3e}, estimate {:.3e}, actual/estimate {:.2} \
+                 (worst patch {worst:?}); finer reference's own {:.2e} (lit {:.2e}), {:.1} s",
+                e.total, e.visibility, e.quadrature, all / e.total,
+                el.total, lit / el.total,
+                fine.own_error.all.total, fine.own_error.lit.total, fine.stats.form_factor_time_s
             );
+            for (actual, est, fine_est) in
+                [(all, e, fine.own_error.all), (lit, el, fine.own_error.lit)]
+            {
+                assert!(
+                    fine_est.total <= est.total / 3.0,
+                    "{name} {k}: finer reference's own {fine_est:?} vs {est:?}"
+                );
+                assert!(
+                    actual <= 2.0 * est.total,
+                    "{name} {k}: actual {actual} above twice {est:?}"
+                );
+                assert!(
+                    actual >= est.total / 5.0,
+                    "{name} {k}: actual {actual} below a fifth of {est:?}"
+                );
+                assert!(
+                    actual > 2.0 * est.visibility,
+                    "{name} {k}: the visibility part alone would do: {actual} vs {est:?}"
+                );
+            }
         }
     }
 }
@@ -753,7 +793,8 @@ fn lit_difference(s: &Scene, reference: &Reference, other: &Reference) -> (f64, 
     let m3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
     let leaves = || {
         s.polygons.iter().enumerate().flat_map(move |(p, poly)| {
-            (0..1u32 << (2 * level)).map(move |pos| (p, pos, NodeId::from_position(level, pos).area(poly)))
+            (0..1u32 << (2 * level))
+                .map(move |pos| (p, pos, NodeId::from_position(level, pos).area(poly)))
         })
     };
     let (area, mean) = leaves().fold((0.0, 0.0), |(a, m), (p, pos, da)| {
