@@ -74,20 +74,22 @@ const FORMAT: u32 = 2;
 pub struct ReferenceSettings {
     /// Uniform subdivision level of every polygon (`4^level` patches each).
     pub level: u8,
-    /// Visibility rays per patch pair, in two independent jittered `k x k` grids with
-    /// `k = max(1, round(sqrt(rays / 2)))`; the count actually cast is `2 k^2`.
+    /// Visibility rays per patch pair and receiver rule, in two independent sets of jittered
+    /// `g x g` grids with `g = max(1, round(sqrt(rays / 2)))`, split over the rule's points
+    /// (`g / points per side` per side, at least 1); [`ReferenceStats::rays_per_pair`] is the
+    /// count actually cast.
     pub rays: u32,
     /// Stop when the residual (unshot) power is below this fraction of the emitted power.
     pub tolerance: f64,
     /// Seed of the jitter.
     pub seed: u64,
-    /// Receiver quadrature: each receiver patch is valued at the centres of a `k x k` grid of
-    /// sub-patches (each with its own form factor and visibility) and averaged, so a patch's
-    /// value is its mean rather than its centre's. 1 = the centre only. The rays per sub-point
-    /// are the pair's rays divided by `k^2` (at least one per set), so the cost stays near
-    /// that of `k = 1`. A second, check rule of `m x m` points (`m = k / 2`, or 2 for `k = 1`)
-    /// with its own rays estimates the value rule's quadrature error (see the module doc); it
-    /// adds about `1/4` to the cost (for `k = 1`, doubles it).
+    /// Receiver quadrature `k`: each receiver patch is valued by the midpoint rule over the
+    /// centres of a `k x k` grid of sub-patches and the trapezoid rule over their `(k + 1) x
+    /// (k + 1)` corners (each point with its own form factor and visibility), combined as
+    /// `(2 M + T) / 3`, so a patch's value is its mean rather than its centre's; the rules'
+    /// difference is the quadrature error estimate (see the module doc). 1 = the centre and
+    /// the four corners. The rays per point are the pair's rays divided by the rule's points
+    /// (at least one per set), so the cost stays near twice that of the centre alone.
     #[serde(default = "one")]
     pub receiver_points: u32,
     /// Worker threads for the form factors; 0 = all cores. Not part of the cache key: the
@@ -128,7 +130,7 @@ pub struct ReferenceStats {
     /// Pairs found unoccludable without rays.
     pub clear_pairs: u64,
     pub rays_cast: u64,
-    /// Rays per occludable pair, both sets, value and check rule.
+    /// Rays per occludable pair, both sets, both receiver rules.
     pub rays_per_pair: u32,
     /// Gauss-Seidel sweeps of the solve from `E` (the first ray set's; the other two solves
     /// start next to their solution and take a few).
@@ -164,7 +166,7 @@ pub struct Reference {
 pub struct ErrorParts {
     /// Monte Carlo visibility: `|B_a - B_b| / 2` of the two ray sets.
     pub visibility: f64,
-    /// Receiver quadrature: the value rule against the check rule, its noise removed, scaled
+    /// Receiver quadrature: the trapezoid rule against the midpoint rule, its noise removed, scaled
     /// by [`QUADRATURE_SCALE`].
     pub quadrature: f64,
     /// `sqrt(visibility^2 + quadrature^2)`.

@@ -55,8 +55,8 @@ pub fn patches(scene: &Scene, level: u8) -> Vec<Patch> {
 #[derive(Clone, Copy, Debug)]
 pub struct Entry {
     pub shooter: u32,
-    /// Unoccluded point-to-patch form factor `F(x -> A_i)` averaged over the value rule's
-    /// points `x` of receiver `j`, >= 0 (0 only where the check rule alone sees `i`).
+    /// Unoccluded point-to-patch form factor `F(x -> A_i)` averaged over the midpoint rule's
+    /// points `x` of receiver `j`, >= 0 (0 only where the trapezoid rule alone sees `i`).
     pub form_factor: f64,
     /// Visible fraction from the two independent ray sets (0 where `form_factor` is 0).
     pub visibility: [f32; 2],
@@ -85,9 +85,9 @@ pub struct MatrixSettings {
     pub receiver_points: u32,
 }
 
-/// Visibility rays per set from each point of the value rule (`k x k` points) and of the check
-/// rule (`(k + 1) x (k + 1)`): the pair's `grid x grid` split over each rule's points, at least
-/// 1, so each rule casts about `grid^2` rays per set.
+/// Visibility rays per set from each point of the midpoint rule (`k x k` points) and of the
+/// trapezoid rule (`(k + 1) x (k + 1)`): the pair's `grid x grid` split over each rule's
+/// points, at least 1, so each rule casts about `grid^2` rays per set.
 pub fn point_grids(grid: u32, k: u32) -> (u32, u32) {
     ((grid / k).max(1), (grid / (k + 1)).max(1))
 }
@@ -98,7 +98,7 @@ pub fn rays_per_pair(grid: u32, k: u32) -> u32 {
     2 * (k * k * gv * gv + (k + 1) * (k + 1) * gc * gc)
 }
 
-/// How far inside the patch the check rule's boundary points sit, as a fraction of its side:
+/// How far inside the patch the trapezoid rule's boundary points sit, as a fraction of its side:
 /// off shared edges and contact lines, so a point is never exactly on another polygon.
 const BOUNDARY_INSET: f64 = 1e-6;
 
@@ -248,7 +248,7 @@ impl Context<'_> {
             let base = q * self.per_polygon;
             for i in base..base + self.per_polygon {
                 let s = &self.patches[i];
-                // [value rule, check rule]: unoccluded factor sum, factor times visibility per set.
+                // [midpoint, trapezoid]: unoccluded factor sum, factor times visibility per set.
                 let (mut f_sum, mut seen) = ([0.0; 2], [[0.0f64; 2]; 2]);
                 for (p, &(x, weight)) in points.iter().enumerate() {
                     let f = point_to_polygon(x, r.normal, &s.corners);
