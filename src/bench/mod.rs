@@ -23,8 +23,8 @@
 //!   Where the reference is dark (its denominator floor is 1e-6 of the scene's mean) any light
 //!   the solution puts there counts a relative error of up to ~1e6, so a few patches can
 //!   dominate. In the Cornell box they are the floor patches whose centre lies under a block and
-//!   the ceiling patches behind the light: the reference takes each patch's value at its centre
-//!   (0 there), while the solution's pulled mean includes the lit part of the patch.
+//!   the ceiling patches behind the light: the reference values each patch from a few points in
+//!   it (all dark there), while the solution's pulled mean includes the lit part of the patch.
 //! - **lit patches** ([`lit_error`]): the same over the reference patches whose radiosity is at
 //!   least [`LIT_FRACTION`] of the scene's mean, with the excluded (dark) area reported.
 //!
@@ -59,7 +59,7 @@ pub use tables::{
 };
 
 use crate::radiosity::hierarchy::Hierarchy;
-use crate::reference::{ErrorStats, ReferenceSettings, ReferenceStats};
+use crate::reference::{ErrorStats, OwnError, ReferenceSettings, ReferenceStats};
 #[cfg(doc)]
 use crate::{output::write_atomic, radiosity::solver::Solver, reference};
 use serde::Serialize;
@@ -128,9 +128,12 @@ pub struct Measured {
 #[derive(Clone, Debug, Serialize)]
 pub struct ReferenceInfo {
     pub settings: ReferenceSettings,
-    /// The reference's own Monte Carlo error estimate (area-weighted RMS relative, over all
-    /// patches as [`reference::compare`] measures).
+    /// The reference's own total error estimate (area-weighted RMS relative, over all patches
+    /// as [`reference::compare`] measures): `own_error.all.total`.
     pub error_estimate: f64,
+    /// The reference's own error estimate in parts (Monte Carlo visibility, receiver
+    /// quadrature, total), over all patches and over the lit ones.
+    pub own_error: OwnError,
     pub stats: ReferenceStats,
     /// Seconds to compute or load it.
     pub time_s: f64,
@@ -174,6 +177,14 @@ impl BenchSummary {
         match m {
             Measure::All => &self.pareto,
             Measure::Lit => &self.pareto_lit,
+        }
+    }
+
+    /// The reference's own total error estimate under `m`.
+    pub fn reference_estimate(&self, m: Measure) -> f64 {
+        match m {
+            Measure::All => self.reference.own_error.all.total,
+            Measure::Lit => self.reference.own_error.lit.total,
         }
     }
 }

@@ -180,8 +180,9 @@ fn hull_candidates_hold_every_blocker() {
     );
 }
 
-/// Point-centre quadrature on the receiver converges as h^2: the error falls 4x per level and
-/// Richardson extrapolation lands on the closed form. Returns the errors (level 2, 3, 4).
+/// The receiver quadrature (centre and corners, `(2 M + T) / 3`, at 1 x 1 points) converges as
+/// h^4 where the kernel is smooth: the error falls 16x per level and Richardson extrapolation
+/// lands on the closed form. Returns the errors (level 2, 3, 4).
 fn convergence(polys: Vec<Polygon>, exact: f64, rho: f64) -> [f64; 3] {
     let s = scene(polys);
     [2u8, 3, 4].map(|level| {
@@ -194,14 +195,15 @@ fn convergence(polys: Vec<Polygon>, exact: f64, rho: f64) -> [f64; 3] {
 fn parallel_squares_match_c11() {
     let e = convergence(parallel(0.5), F_C11, 0.5);
     eprintln!("parallel squares, relative error at levels 2,3,4: {e:?}");
-    // Midpoint rule: error ~ C h^2, the ratio per halving 4 up to higher-order terms.
+    // The combined rule cancels the midpoint and trapezoid rules' h^2 terms: error ~ C h^4,
+    // the ratio per halving 16 up to higher-order terms (measured 16.2).
     for w in e.windows(2) {
         let ratio = w[0] / w[1];
-        assert!((3.8..4.2).contains(&ratio), "ratio {ratio} in {e:?}");
+        assert!((15.0..17.5).contains(&ratio), "ratio {ratio} in {e:?}");
     }
-    let richardson = (4.0 * e[2] - e[1]) / 3.0;
-    assert!(richardson.abs() < 2e-5, "extrapolated error {richardson:e}");
-    assert!(e[1].abs() < 3e-3, "{e:?}");
+    let richardson = (16.0 * e[2] - e[1]) / 15.0;
+    assert!(richardson.abs() < 1e-8, "extrapolated error {richardson:e}");
+    assert!(e[1].abs() < 1e-5, "{e:?}");
 }
 
 #[test]
@@ -214,11 +216,11 @@ fn perpendicular_squares_match_c14() {
     eprintln!("perpendicular squares, relative error at levels 2,3,4: {e:?}");
     for w in e.windows(2) {
         let ratio = w[0] / w[1];
-        assert!((3.0..4.5).contains(&ratio), "ratio {ratio} in {e:?}");
+        assert!((15.0..17.5).contains(&ratio), "ratio {ratio} in {e:?}");
     }
-    let richardson = (4.0 * e[2] - e[1]) / 3.0;
-    assert!(richardson.abs() < 3e-4, "extrapolated error {richardson:e}");
-    assert!(e[1].abs() < 1e-2, "{e:?}");
+    let richardson = (16.0 * e[2] - e[1]) / 15.0;
+    assert!(richardson.abs() < 1e-8, "extrapolated error {richardson:e}");
+    assert!(e[1].abs() < 1e-5, "{e:?}");
 }
 
 /// The unit cube's six faces, fronts inward.
@@ -371,13 +373,15 @@ fn half_plane_blocker_halves_the_received_power() {
         eprintln!(
             "half blocker, level {level}, {} rays: Monte Carlo error of the mean {mc:.2e}, per-leaf estimate {:.2e}, \
              error against the closed form {total:.2e}, {} rays cast",
-            r.stats.rays_per_pair, r.error_estimate, r.stats.rays_cast
+            r.stats.rays_per_pair, r.own_error.all.visibility, r.stats.rays_cast
         );
         // The mean averages 64 receivers' independent errors (1/8 of their RMS); the estimate is
         // the RMS over all leaves, a quarter of the area the receiver's (1/2 of its RMS).
-        assert!(mc.abs() < r.error_estimate, "{mc} vs {}", r.error_estimate);
-        assert!(r.error_estimate < 2e-3, "{}", r.error_estimate);
-        // Against the closed form, the point quadrature's 2.4e-3 at level 3 dominates.
+        let vis = r.own_error.all.visibility;
+        assert!(mc.abs() < vis, "{mc} vs {vis}");
+        assert!(vis < 2e-3, "{vis}");
+        // Against the closed form the receiver quadrature's error (5e-6 at level 3) is the
+        // unblocked solve's too: the difference is the Monte Carlo error.
         assert!(
             (total - (free / (rho * F_C11) - 1.0)).abs() < 2e-4,
             "{total}"
@@ -388,7 +392,7 @@ fn half_plane_blocker_halves_the_received_power() {
 #[test]
 fn error_estimate_tracks_the_actual_monte_carlo_error() {
     // A blocker casting a partial shadow; the actual error is measured against a solve with
-    // 64x the rays. One seed's estimate fluctuates (it is itself a two-sample estimate), so
+    // 64x the rays and the same receiver rule, so only the visibility part is compared. One seed's estimate fluctuates (it is itself a two-sample estimate), so
     // compare the RMS over seeds: they agree when the two ray sets are independent and the
     // estimator is unbiased.
     let mut polys = parallel(0.5);
@@ -421,7 +425,7 @@ fn error_estimate_tracks_the_actual_monte_carlo_error() {
                 },
             )
             .unwrap();
-            estimate += r.error_estimate.powi(2);
+            estimate += r.own_error.all.visibility.powi(2);
             actual += compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize])
                 .rms_rel_error
                 .powi(2);
@@ -629,9 +633,10 @@ fn cornell_timing() {
     }
 }
 
-/// Receiver quadrature: valuing each level-2 receiver patch at 4 x 4 sub-patch centres is the
-/// midpoint rule at level 4 over the receiver, so its error must match level 4's (5.9e-4 for
-/// C-11, ~16x below level 2's 9.6e-3), to within the level-4 error itself.
+/// Receiver quadrature: valuing each level-2 receiver patch at 4 x 4 sub-patch centres and
+/// 5 x 5 corners is the combined rule at level 4 over the receiver, so its error must match
+/// level 4's (3.3e-7 for C-11, ~256x below level 2's 8.6e-5), to within the level-4 error
+/// itself.
 #[test]
 fn receiver_points_average_the_patch_like_a_finer_level() {
     let s = scene(parallel(0.5));
@@ -654,4 +659,161 @@ fn receiver_points_average_the_patch_like_a_finer_level() {
     );
     assert!(err(&averaged).abs() < 2.0 * err(&fine).abs() + 1e-5);
     assert!(err(&averaged).abs() < err(&centre).abs() / 8.0);
+}
+
+/// A unit floor (one polygon, rho 0.5) under a centred square light (E 1, rho 0) of side
+/// `light` at height 1.
+fn floor_and_light(light: f64) -> Vec<Polygon> {
+    let h = 0.5 - light / 2.0;
+    vec![
+        quad(DVec3::ZERO, DVec3::X, DVec3::Y, 0.5, 0.0, 0),
+        quad(
+            DVec3::new(h, h, 1.0),
+            DVec3::Y * light,
+            DVec3::X * light,
+            0.0,
+            1.0,
+            1,
+        ),
+    ]
+}
+
+/// Corners (x, y) of the blocks or blockers: offsets against the patch grid that differ, so
+/// the edges cross patches at many fractions of their width.
+const SPOTS: [(f64, f64); 4] = [(0.07, 0.11), (0.58, 0.16), (0.13, 0.61), (0.66, 0.69)];
+
+/// Four 0.15 x 0.15 x 0.15 blocks (rho 0.5, five faces) standing on the floor: contact lines
+/// across floor patches, with a shadow beside each.
+fn blocks_on_floor() -> Scene {
+    let mut p = floor_and_light(0.5);
+    let s = 0.15;
+    let (a, b, c) = (DVec3::X * s, DVec3::Y * s, DVec3::Z * s);
+    for (n, &(x, y)) in SPOTS.iter().enumerate() {
+        let o = DVec3::new(x, y, 0.0);
+        p.push(quad(o + c, a, b, 0.5, 0.0, 2 + n)); // top
+        p.push(quad(o, a, c, 0.5, 0.0, 2 + n)); // front (-y)
+        p.push(quad(o + b, c, a, 0.5, 0.0, 2 + n)); // back (+y)
+        p.push(quad(o, c, b, 0.5, 0.0, 2 + n)); // left (-x)
+        p.push(quad(o + a, b, c, 0.5, 0.0, 2 + n)); // right (+x)
+    }
+    scene(p)
+}
+
+/// A small light over four floating blockers (rho 0, facing down) at height 0.4: shadows with
+/// narrow penumbras across the floor's patches, no contact.
+fn shadow_edges() -> Scene {
+    let mut p = floor_and_light(0.1);
+    for (n, &(x, y)) in SPOTS.iter().enumerate() {
+        let o = DVec3::new(0.5 + 0.6 * (x - 0.5), 0.5 + 0.6 * (y - 0.5), 0.4);
+        p.push(quad(o, DVec3::Y * 0.12, DVec3::X * 0.15, 0.0, 0.0, 2 + n));
+    }
+    scene(p)
+}
+
+/// The total own error estimate (visibility and quadrature) against the actual error, measured
+/// against an independent finer reference at the same level: 16 x 16 receiver points, 1024 rays
+/// per pair, another seed. At contact lines (a polygon standing on a floor that is one polygon)
+/// and shadow edges the receiver quadrature dominates: the visibility part alone is 3 to 40
+/// times too small here.
+///
+/// Bounds, from measurement and from the model behind [`QUADRATURE_SCALE`]: actual/estimate
+/// measured 0.39 to 1.12 (all and lit patches, 1 x 1 and 2 x 2 points). The scale assumes each
+/// patch's error comes from an edge at a random offset; where the radiosity is smooth, or an
+/// edge sits at an offset both rules treat alike, the estimate is larger than the error (an
+/// upper bound, by up to 3 for smooth parts). So the test asks `estimate / 5 <= actual <= 2 x
+/// estimate`: a missing quadrature part (the old estimate, the visibility part alone) fails the
+/// upper bound, an estimate inflated tenfold the lower one. The finer reference's own estimate
+/// must be at most a third of the coarse one's, so that it stands in for the truth.
+#[test]
+fn total_error_estimate_is_honest_at_contacts_and_shadow_edges() {
+    let level = 2;
+    for (name, s) in [
+        ("blocks on floor", blocks_on_floor()),
+        ("shadow edges", shadow_edges()),
+    ] {
+        let fine = solve(
+            &s,
+            &ReferenceSettings {
+                receiver_points: 16,
+                seed: 999,
+                ..settings(level, 1024)
+            },
+        )
+        .unwrap();
+        for k in [1, 2] {
+            let r = solve(
+                &s,
+                &ReferenceSettings {
+                    receiver_points: k,
+                    ..settings(level, 32)
+                },
+            )
+            .unwrap();
+            let all =
+                compare(&s, &fine, |p, n| r.radiosity[p][n.position() as usize]).rms_rel_error;
+            let (lit, worst) = lit_difference(&s, &fine, &r);
+            let (e, el) = (r.own_error.all, r.own_error.lit);
+            eprintln!(
+                "{name}, {k}x{k} points: all patches: actual {all:.3e}, estimate {:.3e} (visibility {:.3e}, \
+                 quadrature {:.3e}), actual/estimate {:.2}; lit: actual {lit:.3e}, estimate {:.3e}, actual/estimate {:.2} \
+                 (worst patch {worst:?}); finer reference's own {:.2e} (lit {:.2e}), {:.1} s",
+                e.total, e.visibility, e.quadrature, all / e.total,
+                el.total, lit / el.total,
+                fine.own_error.all.total, fine.own_error.lit.total, fine.stats.form_factor_time_s
+            );
+            for (actual, est, fine_est) in
+                [(all, e, fine.own_error.all), (lit, el, fine.own_error.lit)]
+            {
+                assert!(
+                    fine_est.total <= est.total / 3.0,
+                    "{name} {k}: finer reference's own {fine_est:?} vs {est:?}"
+                );
+                assert!(
+                    actual <= 2.0 * est.total,
+                    "{name} {k}: actual {actual} above twice {est:?}"
+                );
+                assert!(
+                    actual >= est.total / 5.0,
+                    "{name} {k}: actual {actual} below a fifth of {est:?}"
+                );
+                assert!(
+                    actual > 2.0 * est.visibility,
+                    "{name} {k}: the visibility part alone would do: {actual} vs {est:?}"
+                );
+            }
+        }
+    }
+}
+
+/// Area-weighted RMS of the channel-averaged relative difference of `other` against
+/// `reference` over the patches `reference` lights at [`LIT_FRACTION`] of its mean or more,
+/// and the worst patch (polygon, position, error).
+fn lit_difference(s: &Scene, reference: &Reference, other: &Reference) -> (f64, (usize, u32, f64)) {
+    let level = reference.level;
+    let m3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let leaves = || {
+        s.polygons.iter().enumerate().flat_map(move |(p, poly)| {
+            (0..1u32 << (2 * level))
+                .map(move |pos| (p, pos, NodeId::from_position(level, pos).area(poly)))
+        })
+    };
+    let (area, mean) = leaves().fold((0.0, 0.0), |(a, m), (p, pos, da)| {
+        (a + da, m + da * m3(reference.radiosity[p][pos as usize]))
+    });
+    let threshold = LIT_FRACTION * mean / area;
+    let (mut sq, mut lit, mut worst) = (0.0, 0.0, (0, 0, 0.0));
+    for (p, pos, a) in leaves() {
+        let r = reference.radiosity[p][pos as usize];
+        if m3(r) < threshold {
+            continue;
+        }
+        let o = other.radiosity[p][pos as usize];
+        let e = (0..3).map(|k| (o[k] - r[k]).abs() / r[k]).sum::<f64>() / 3.0;
+        if e > worst.2 {
+            worst = (p, pos, e);
+        }
+        sq += a * e * e;
+        lit += a;
+    }
+    ((sq / lit).sqrt(), worst)
 }
