@@ -29,6 +29,9 @@ pub(crate) struct BenchArgs {
     /// quick 128).
     #[arg(long)]
     pub reference_rays: Option<u32>,
+    /// Reference receiver points: each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners (default 2^(5 - level), at most 8).
+    #[arg(long, value_name = "K")]
+    pub reference_points: Option<u32>,
     /// Where the reference is cached (default: the output directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
@@ -70,6 +73,9 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     }
     if let Some(r) = args.reference_rays {
         settings.reference.rays = r;
+    }
+    if let Some(k) = args.reference_points {
+        settings.reference.receiver_points = k;
     }
     if let Some(n) = args.max_shots {
         settings.checkpoints = bench::powers_of_two(n);

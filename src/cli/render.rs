@@ -118,6 +118,9 @@ pub(crate) struct ReferenceArgs {
         "Reference visibility rays per patch pair, two independent sets of half each [default: {}, as the bench's]",
         BenchSettings::default_reference(&miprad::scene::Scene::from_polygons("", Vec::new(), Vec::new()), false).rays))]
     pub reference_rays: Option<u32>,
+    /// Reference receiver points: each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners [default: 2^(5 - level), at most 8, as the bench's].
+    #[arg(long, value_name = "K", requires = "uses_reference")]
+    pub reference_points: Option<u32>,
     /// Where the reference is cached (default: the output image's directory).
     #[arg(long, value_name = "DIR", requires = "uses_reference")]
     pub cache: Option<PathBuf>,
@@ -132,6 +135,9 @@ impl ReferenceArgs {
         }
         if let Some(r) = self.reference_rays {
             s.rays = r;
+        }
+        if let Some(k) = self.reference_points {
+            s.receiver_points = k;
         }
         s
     }
