@@ -1181,6 +1181,54 @@ mod tests {
     }
 
     #[test]
+    fn a_strong_shooter_descends_below_the_shooter_size_to_a_quarter_of_it() {
+        // The light (1 x 1, depth 4) holds all the unshot power; shooter size 0.2 stops the
+        // plain descent at level 2 (0.25). A level-l child holds 4^-l of the power, so a strong
+        // fraction just below 1/64 admits level 3 (0.125 >= 0.05, a quarter of 0.2), just below
+        // 1/256 level 4 (0.0625), the light's leaves; 1/16 admits nothing below level 2.
+        let scene = room();
+        let s = HierarchySettings {
+            patch_size: 1.0 / 16.0,
+            max_level: 10,
+            shooter_size: 0.2,
+            min_power_fraction: 0.0,
+            strong_fraction: 0.0,
+            leave_out: true,
+            max_aspect: 0.0,
+        };
+        let with = |changes: HierarchySettings| Hierarchy::new(&scene, &changes).unwrap();
+        for (fraction, level) in [(0.0, 2), (1.0 / 16.0, 2), (0.9 / 64.0, 3), (0.9 / 256.0, 4)] {
+            let mut h = with(HierarchySettings {
+                strong_fraction: fraction,
+                ..s.clone()
+            });
+            let sh = h.choose_shooter().unwrap();
+            assert_eq!(
+                (sh.polygon, sh.node.level),
+                (0, level),
+                "fraction {fraction}"
+            );
+        }
+        // Never below a quarter of the shooter size: at 0.4 the quarter is 0.1, so level 3
+        // (0.125) is the finest however strong the children.
+        let mut h = with(HierarchySettings {
+            shooter_size: 0.4,
+            strong_fraction: 1.0 / 1024.0,
+            ..s.clone()
+        });
+        assert_eq!(h.choose_shooter().unwrap().node.level, 3);
+        // The fraction is of the scene's unshot power: with the floor holding 9 (the light
+        // 10, still chosen first), a level-3 child's 10/64 is below 0.9/64 of 19.
+        let mut h = with(HierarchySettings {
+            strong_fraction: 0.9 / 64.0,
+            ..s.clone()
+        });
+        h.add_unpushed(1, NodeId::ROOT, [9.0 / 16.0; 3]);
+        let sh = h.choose_shooter().unwrap();
+        assert_eq!((sh.polygon, sh.node.level), (0, 2));
+    }
+
+    #[test]
     fn shooter_descends_into_the_child_with_most_unshot_power() {
         let scene = room();
         let mut h = Hierarchy::new(&scene, &settings(0.25, 10)).unwrap();
