@@ -336,7 +336,7 @@ pub fn svg(s: &BenchSummary) -> Result<String> {
 mod tests {
     use super::*;
     use crate::bench::{pareto_front, Config, LitError, ReferenceInfo};
-    use crate::reference::{ErrorStats, OwnError, ReferenceSettings, ReferenceStats};
+    use crate::reference::{ErrorParts, ErrorStats, OwnError, ReferenceSettings, ReferenceStats};
 
     /// Two configurations, three checkpoints each, no device needed.
     fn summary(scene: &str, with_points: bool) -> BenchSummary {
@@ -381,7 +381,19 @@ mod tests {
             reference: ReferenceInfo {
                 settings: ReferenceSettings::default(),
                 error_estimate: 1e-3,
-                own_error: OwnError::default(),
+                // Both panels draw the estimate's line and its label.
+                own_error: OwnError {
+                    all: ErrorParts {
+                        visibility: 1e-3,
+                        quadrature: 0.0,
+                        total: 1e-3,
+                    },
+                    lit: ErrorParts {
+                        visibility: 1e-3,
+                        quadrature: 0.0,
+                        total: 1e-3,
+                    },
+                },
                 stats: ReferenceStats::default(),
                 time_s: 1.0,
             },
