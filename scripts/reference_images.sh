@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The Cornell box three ways, 256 x 256 each, into docs/: our default solve
 # (cornell-ours.png), the CPU reference through the same renderer (cornell-reference.png: level
-# 4, the bench's defaults) and the false-colour relative difference between them
+# 3 with 16 x 16 receiver points, own error about 0.4 % RMS) and the false-colour relative difference between them
 # (cornell-difference.png: red where ours is brighter, blue where darker, full colour at 20 %,
 # grey where the reference is dark and the measure does not count; the bar below runs from
 # -20 % to +20 %). Prints the RMS relative difference over the lit patches, the figure the
@@ -14,7 +14,7 @@ mkdir -p "$CACHE"
 cargo build --release --quiet
 M=target/release/miprad
 SCENE=scenes/cornell/cornell.obj
-SIZE=(--width 256 --height 256 --cache "$CACHE")
+SIZE=(--width 256 --height 256 --cache "$CACHE" --reference-level 3 --reference-points 16)
 "$M" render "$SCENE" --reference -o docs/cornell-reference.png "${SIZE[@]}" | grep -E '^(reference|wrote)'
 "$M" render "$SCENE" -o docs/cornell-ours.png --difference docs/cornell-difference.png "${SIZE[@]}" |
     grep -E '^(stopped|reference|difference|wrote)'
