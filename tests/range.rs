@@ -80,9 +80,11 @@ fn three_lights(e: [[f64; 3]; 3]) -> Scene {
 /// Every floor leaf's B after a solve that shoots until nothing is left (`until` 0: the
 /// floor sees only the lights, which reflect nothing, so the solve ends once every light and
 /// then every floor node has shot) at a fixed hemicube resolution (so each light's shot links
-/// the same nodes whatever its power).
+/// the same nodes whatever its power), with the paper's shooters: strong shooters are chosen by
+/// their share of the scene's unshot power, which another light changes.
 fn floor_leaves(gpu: &Gpu, scene: &Scene) -> Vec<[f64; 3]> {
     let mut s = settings(scene, Variant::HybridClamp);
+    s.hierarchy.strong_fraction = 0.0;
     s.until = Some(0.0);
     s.shots = Some(10_000);
     s.max_res = 128;

@@ -262,10 +262,10 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
     let good = std::fs::read(&solution).unwrap();
     let truncated = dir.join("truncated.mrad");
     std::fs::write(&truncated, &good[..good.len() / 2]).unwrap();
-    let mut v2 = good.clone();
-    v2[8] = 2;
+    let mut other = good.clone();
+    other[8] = 3;
     let version = dir.join("version.mrad");
-    std::fs::write(&version, v2).unwrap();
+    std::fs::write(&version, other).unwrap();
     let mut flipped = good.clone();
     let mid = good.len() / 3;
     flipped[mid] ^= 1;
@@ -310,7 +310,7 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
         (
             &cornell,
             &version,
-            "format version 2; this build reads version 1",
+            "format version 3; this build reads version 2",
         ),
         (&cornell, &corrupt, "corrupt: checksum"),
         (&cornell, &text, "not a miprad solution file"),
