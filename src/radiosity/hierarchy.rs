@@ -671,7 +671,9 @@ impl Hierarchy {
         }
         self.push_pull_s += t0.elapsed().as_secs_f64();
         let threshold = self.settings.min_power_fraction * total;
-        let strong = self.settings.strong_fraction * total;
+        // "At least F" with room for rounding: a uniform light's children hold exactly 1/4^l
+        // of its power, and the scale of the scene must not decide which side they fall on.
+        let strong = self.settings.strong_fraction * total * (1.0 - 1e-9);
         let finest = self.settings.shooter_size / HierarchySettings::STRONG_SHOOTER_DIVISOR;
         let mut node = NodeId::ROOT;
         while node.level < self.depth[p] {
