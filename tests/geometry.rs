@@ -258,6 +258,11 @@ fn a_long_floor_kept_whole_matches_its_own_midpoint_rule() {
         let exact = 0.5 * closed_form::perpendicular_rectangles(1.0, l, 1.0);
         let mut s = settings(&scene, Variant::HybridClamp);
         s.hierarchy.max_aspect = 0.0;
+        // The paper's shooters: the wall as one shot. With strong shooters (the default) the
+        // wall shoots as four nodes, and for the two on the contact line the links' midpoint
+        // sum exceeds what the pixels saw, so closure delivers the links': +2.6 % at L 20
+        // (measured). The cut floor (the default, above) is within 1e-3 either way.
+        s.hierarchy.strong_fraction = 0.0;
         assert_eq!(miprad::session::mesh(&scene, &s).polygons.len(), 2);
         // Closure (the default) lifts the contact row to what the pixels saw: measured
         // +9.6e-5 of C-14 at L 20, against the midpoint rule's -6.7 %.
