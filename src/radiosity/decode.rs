@@ -28,7 +28,8 @@ use crate::radiosity::hemicube::{
 };
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
-use crate::scene::Scene;
+use crate::scene::{Polygon, Scene};
+use glam::DVec3;
 use std::collections::HashMap;
 
 /// Which form factor a link uses (docs/method.md, section 1.5).
@@ -430,27 +431,13 @@ impl Decoder {
                 continue;
             }
             let polygon = &scene.polygons[poly];
-            let n = 1i64 << node.level;
-            let (x, y) = (i64::from(node.x), i64::from(node.y));
-            for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= n || ny >= n {
-                    continue;
-                }
-                let m = NodeId::new(node.level, nx as u32, ny as u32);
+            for m in same_level_neighbours(node) {
                 let gm = h.global_index(poly, m);
-                // Seen or covered (the usual case inside a seen region) before the walk up.
-                if self.seen_stamp[gm] == epoch
-                    || self.cover_stamp[gm] == epoch
-                    || h.area_at(gm) <= 0.0
-                    || self.touched(poly, m, h)
-                {
+                if self.touched(poly, m, h) || h.area_at(gm) <= 0.0 {
                     continue;
                 }
                 let c = m.centre(polygon);
-                let facing = (c - shot.centre).dot(shot.normal) > 0.0
-                    && polygon.normal.dot(shot.centre - c) > 0.0;
-                if !facing {
+                if !faces_shooter(polygon, c, shot) {
                     continue;
                 }
                 let faces = faces.get_or_insert_with(|| face_matrices(shot));
@@ -496,25 +483,12 @@ impl Decoder {
         scene: &Scene,
     ) -> bool {
         let polygon = &scene.polygons[poly];
-        let n = 1i64 << node.level;
-        let (x, y) = (i64::from(node.x), i64::from(node.y));
-        for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx < 0 || ny < 0 || nx >= n || ny >= n {
-                continue;
-            }
-            let m = NodeId::new(node.level, nx as u32, ny as u32);
-            let c = m.centre(polygon);
-            let facing = (c - shot.centre).dot(shot.normal) > 0.0
-                && polygon.normal.dot(shot.centre - c) > 0.0;
-            if facing && !self.touched(poly, m, h) {
-                return true;
-            }
-        }
-        false
+        same_level_neighbours(node)
+            .any(|m| faces_shooter(polygon, m.centre(polygon), shot) && !self.touched(poly, m, h))
     }
 
     /// The node, an ancestor or a descendant was seen this shot.
+    #[inline]
     fn touched(&self, poly: usize, node: NodeId, h: &Hierarchy) -> bool {
         let g = h.global_index(poly, node);
         if self.seen_stamp[g] == self.epoch || self.cover_stamp[g] == self.epoch {
@@ -529,6 +503,22 @@ impl Decoder {
         }
         false
     }
+}
+
+/// The up to four same-level neighbours of `node` inside its polygon's square.
+fn same_level_neighbours(node: NodeId) -> impl Iterator<Item = NodeId> {
+    let n = 1i64 << node.level;
+    let (x, y) = (i64::from(node.x), i64::from(node.y));
+    [(-1, 0), (1, 0), (0, -1), (0, 1)]
+        .into_iter()
+        .map(move |(dx, dy)| (x + dx, y + dy))
+        .filter(move |&(nx, ny)| nx >= 0 && ny >= 0 && nx < n && ny < n)
+        .map(move |(nx, ny)| NodeId::new(node.level, nx as u32, ny as u32))
+}
+
+/// A point `c` of `polygon` is in front of the shooter and the shooter in front of it.
+fn faces_shooter(polygon: &Polygon, c: DVec3, shot: &Shot) -> bool {
+    (c - shot.centre).dot(shot.normal) > 0.0 && polygon.normal.dot(shot.centre - c) > 0.0
 }
 
 #[cfg(test)]
