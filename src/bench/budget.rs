@@ -123,7 +123,7 @@ pub fn budget(
         let (error, lit) = (&last.error, &last.lit);
         rows.push(BudgetRow {
             knob,
-            value: if knob == "default" { 0.0 } else { value },
+            value,
             step,
             shots: last.shots,
             time_s: last.time_s,
