@@ -94,6 +94,7 @@ fn solve_checked(
 // (0.79 % on the face mean, measured): within 1 %.
 #[test]
 fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
+    let mut failures = Vec::new();
     for rho in [0.9, 0.99] {
         for depth in [2u8, 4] {
             for bias in [0.0f32, 0.5, 1.5] {
@@ -107,10 +108,13 @@ fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
                 );
                 assert_eq!(report.stop.reason, Some(StopReason::Converged));
                 let bound = if depth > 2 && bias == 0.0 { 1e-2 } else { 3e-3 };
-                assert!(err < bound, "rho {rho} depth {depth} bias {bias}: {err}");
+                if err >= bound {
+                    failures.push(format!("rho {rho} depth {depth} bias {bias}: {err}"));
+                }
             }
         }
     }
+    assert!(failures.is_empty(), "{failures:?}");
 }
 
 // rho 0.999 (1,000 bounces): within 1 % at the default bias.

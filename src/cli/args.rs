@@ -80,7 +80,7 @@ pub(crate) struct SolveArgs {
         SolveSettings::DEFAULT_MAX_RES))]
     pub hemicube: Option<u32>,
     #[arg(long, help = format!(
-        "Smallest hemicube resolution, at most --hemicube [default: {}, or --hemicube if that is smaller]",
+        "Smallest hemicube resolution, at most --hemicube [default: {}, or --hemicube if that is smaller]; a stiff scene (return fraction above 0.5) lowers it by sqrt((1 - mu) / 0.5), to no less than 32",
         SolveSettings::DEFAULT_MIN_RES))]
     pub hemicube_min: Option<u32>,
     #[arg(long, allow_negative_numbers = true, help = format!(

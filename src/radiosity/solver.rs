@@ -465,7 +465,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// its shot carries, and in a scene that returns `mu` of every shot the direct part is
     /// about `1 - mu` of the answer: a closed box at rho 0.99 builds its answer from
     /// thousands of shots each of which carries 1/100 of what a light's shot in an open room
-    /// does. Scenes that return at most `MU_OPEN` keep the plain power rule.
+    /// does. Scenes that return at most `MU_OPEN` keep the plain power rule. The floor
+    /// `min_res` is scaled by the same factor (not below [`Solver::STIFF_FLOOR`]): the
+    /// weakest shots of a stiff scene carry a still smaller share of its answer than the
+    /// weakest shots of an open one.
     fn resolution(&mut self, power: f64) -> u32 {
         let reference = *self.reference_power.get_or_insert(power);
         let [sent, returned] = self.sent_returned;
@@ -476,13 +479,19 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             0.0
         };
         let share = ((1.0 - mu) / (1.0 - Self::MU_OPEN)).min(1.0);
-        let r = f64::from(self.settings.max_res) * (power / reference * share).sqrt();
-        let r = r.clamp(
-            f64::from(self.settings.min_res),
-            f64::from(self.settings.max_res),
-        );
-        ((r / 2.0).round() as u32 * 2).clamp(self.settings.min_res, self.settings.max_res)
+        let (min_res, max_res) = (self.settings.min_res, self.settings.max_res);
+        // The floor falls by the same factor, to no less than STIFF_FLOOR (or the floor
+        // given, if that is lower).
+        let floor = (f64::from(min_res) * share.sqrt())
+            .max(f64::from(Self::STIFF_FLOOR.min(min_res)));
+        let r = f64::from(max_res) * (power / reference * share).sqrt();
+        let r = r.clamp(floor, f64::from(max_res));
+        let even = |r: f64| (r / 2.0).round() as u32 * 2;
+        even(r).clamp(even(floor), max_res)
     }
+
+    /// The lowest resolution a stiff scene's floor falls to.
+    pub const STIFF_FLOOR: u32 = 32;
 
     /// The return fraction up to which [`Solver::resolution`] is the plain power rule: a
     /// room that sends back half of what it is shot.
