@@ -2,7 +2,12 @@
 //! analytic shader at depth `EQUAL`) and without it (one pass, the shader on every rasterised
 //! fragment) reads back the same RGBA32F bits, whole and culled as the solver draws it, for
 //! several shooters (emitters, other polygons, sub-nodes) and resolutions, on the shipped
-//! scenes and on exact depth ties (coincident polygons, a back face on a front face).
+//! scenes and on exact depth ties (coincident polygons, a back face on a front face). The
+//! solver draws the pre-pass only from `PREPASS_FROM` up; here it is drawn at every resolution.
+//!
+//! Nor do the per-face lists: a culled shot, whose faces each draw only the polygons that can
+//! reach them, reads back the same bits as the same culling with every kept polygon drawn on
+//! every face.
 
 mod common;
 
@@ -49,18 +54,37 @@ fn shots(scene: &Scene, others: usize, resolutions: &[u32]) -> Vec<Shot> {
 
 /// The pixels of one render, whole (`culled` false) or after the solver's culling.
 fn pixels(session: &mut Session, scene: &Scene, shot: &Shot, culled: bool) -> Vec<[u32; 4]> {
-    let hemicube = session.solver.hemicube_mut();
-    let readback = if culled {
+    if culled {
         let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
-        hemicube.render_culled(shot, &culling).unwrap()
+        pixels_with(session, shot, Some(&culling))
     } else {
-        hemicube.render(shot).unwrap()
+        pixels_with(session, shot, None)
+    }
+}
+
+/// The pixels of one render with `culling` (`None`: whole).
+fn pixels_with(session: &mut Session, shot: &Shot, culling: Option<&Culling>) -> Vec<[u32; 4]> {
+    let hemicube = session.solver.hemicube_mut();
+    let readback = match culling {
+        Some(c) => hemicube.render_culled(shot, c).unwrap(),
+        None => hemicube.render(shot).unwrap(),
     };
     readback
         .pixels
         .iter()
         .map(|p| p.map(f32::to_bits))
         .collect()
+}
+
+/// `culling` with every kept polygon drawn on every face it draws.
+fn every_polygon_on_every_face(culling: &Culling) -> Culling {
+    let mut all = culling.clone();
+    for face in 0..5 {
+        if all.faces[face] {
+            all.face_polygons[face] = all.polygons.clone();
+        }
+    }
+    all
 }
 
 /// Renders every shot with and without the pre-pass, whole and culled, and asserts the
@@ -72,12 +96,31 @@ fn assert_identical(name: &str, scene: &Scene, shots: &[Shot]) -> usize {
     s.min_res = s.max_res.min(SolveSettings::DEFAULT_MIN_RES);
     s.depth_prepass = true;
     let mut with = Session::new(&gpu, scene, &s).unwrap();
+    with.solver.hemicube_mut().set_prepass_from(0);
     s.depth_prepass = false;
     let mut without = Session::new(&gpu, scene, &s).unwrap();
     assert!(with.solver.hemicube().depth_prepass());
     assert!(!without.solver.hemicube().depth_prepass());
     let mut seen = 0;
+    let mut narrowed = 0;
     for shot in shots {
+        // Per-face lists against every kept polygon on every face, with and without the
+        // pre-pass.
+        let culling = Culling::for_shot(scene, shot, 1e-7 * scene.diagonal());
+        let wide = every_polygon_on_every_face(&culling);
+        narrowed += (0..5)
+            .map(|f| wide.face_polygons[f].len() - culling.face_polygons[f].len())
+            .sum::<usize>();
+        for session in [&mut with, &mut without] {
+            let a = pixels_with(session, shot, Some(&culling));
+            let b = pixels_with(session, shot, Some(&wide));
+            let differ = (0..a.len()).filter(|&i| a[i] != b[i]).count();
+            assert_eq!(
+                differ, 0,
+                "{name}: shooter {} node {:?} R {}: {differ} pixels differ between per-face lists and every polygon on every face",
+                shot.polygon, shot.node, shot.res
+            );
+        }
         for culled in [false, true] {
             let a = pixels(&mut with, scene, shot, culled);
             let b = pixels(&mut without, scene, shot, culled);
@@ -100,7 +143,7 @@ fn assert_identical(name: &str, scene: &Scene, shots: &[Shot]) -> usize {
     }
     assert_clean(&gpu);
     eprintln!(
-        "{name}: {} shots x whole/culled, {seen} pixels seen, all identical",
+        "{name}: {} shots x whole/culled, {seen} pixels seen, all identical; the per-face lists left out {narrowed} polygon draws",
         shots.len()
     );
     seen

@@ -5,7 +5,8 @@
 //! - polygons whose back faces the shooter write only "nothing" and occlude only what their
 //!   object's front faces already hide: culled, on the premise that solids are closed (an open
 //!   one-sided sheet would let light through from behind; `--no-leave-out` draws them);
-//! - hemicube faces whose frustum no remaining polygon reaches need no draw;
+//! - each hemicube face draws only the polygons that can reach its frustum, and a face that
+//!   none reaches needs no draw;
 //! - when every remaining polygon lies in front of every other's plane, nothing can occlude
 //!   anything from the shooter (a convex room seen from inside), so the shot skips the
 //!   partial-occlusion pass (tried for up to [`NO_OCCLUDER_PROOF_MAX`] kept polygons: the
@@ -32,17 +33,20 @@ impl Culling {
                 polygons.push(i as u32);
             }
         }
-        let mut faces = [false; 5];
-        for (face, drawn) in faces.iter_mut().enumerate() {
-            let (r, u, f, top) = face_frustum(shot, face);
-            *drawn = polygons.iter().any(|&i| {
-                let corners = &scene.polygons[i as usize].corners;
-                // Outside when every corner violates the same one of the frustum's planes.
+        // Per face, the kept polygons not wholly outside one of its frustum's planes. The
+        // faces' axes are the shot's frame up to sign and order, so each corner's three
+        // coordinates are taken once.
+        let frustums: Vec<_> = (0..5).map(|face| face_frustum(shot, face)).collect();
+        let mut face_polygons: [Vec<u32>; 5] = Default::default();
+        for &i in &polygons {
+            let corners = &scene.polygons[i as usize].corners;
+            for (face, &(r, u, f, top)) in frustums.iter().enumerate() {
+                let coords = corners.map(|q| {
+                    let p = q - c;
+                    (p.dot(r), p.dot(u), p.dot(f))
+                });
                 let all = |test: &dyn Fn(f64, f64, f64) -> bool| {
-                    corners.iter().all(|&q| {
-                        let p = q - c;
-                        test(p.dot(r), p.dot(u), p.dot(f))
-                    })
+                    coords.iter().all(|&(x, y, w)| test(x, y, w))
                 };
                 let outside = all(&|x, _, w| x > w)
                     || all(&|x, _, w| x < -w)
@@ -52,9 +56,12 @@ impl Culling {
                     } else {
                         all(&|_, y, _| y < 0.0)
                     };
-                !outside
-            });
+                if !outside {
+                    face_polygons[face].push(i);
+                }
+            }
         }
+        let faces = face_polygons.each_ref().map(|l| !l.is_empty());
         // The proof is quadratic in the polygons kept, so it is only tried for up to
         // NO_OCCLUDER_PROOF_MAX of them (a few ms per shot); larger shots run the pass.
         let no_occluder = polygons.len() <= NO_OCCLUDER_PROOF_MAX
@@ -72,6 +79,7 @@ impl Culling {
             culled: scene.polygons.len() - polygons.len(),
             polygons,
             faces,
+            face_polygons,
             no_occluder,
         }
     }
@@ -127,6 +135,19 @@ mod tests {
         assert_eq!(c.culled, 1);
         assert!(c.no_occluder);
         assert_eq!(c.faces, [true; 5]);
+        // From the floor's centre the ceiling lies above 45 degrees on every side: only the
+        // top face draws it. Every wall reaches the top face and its own side face.
+        assert!(c.face_polygons[0].contains(&1));
+        for side in 1..5 {
+            assert!(!c.face_polygons[side].contains(&1), "side face {side}");
+        }
+        assert_eq!(c.face_polygons[0], vec![1, 2, 3, 4, 5]);
+        for wall in 2..6u32 {
+            let sides = (1..5)
+                .filter(|&f| c.face_polygons[f].contains(&wall))
+                .count();
+            assert!(sides >= 1, "wall {wall} in no side face");
+        }
     }
 
     #[test]

@@ -55,8 +55,12 @@ impl Shot {
 pub struct Culling {
     /// Polygons to draw, in scene order.
     pub polygons: Vec<u32>,
-    /// Hemicube faces to draw (0 = top).
+    /// Hemicube faces to draw (0 = top): those whose `face_polygons` is not empty.
     pub faces: [bool; 5],
+    /// Per face, the polygons of `polygons` that can reach its frustum, in scene order: a
+    /// polygon whose corners all lie outside one of the face's planes is drawn only to the
+    /// faces it can show in (the rest of its draws would be clipped away whole).
+    pub face_polygons: [Vec<u32>; 5],
     /// Proven: no polygon occludes another as seen from the shooter.
     pub no_occluder: bool,
     /// Polygons left out of the draw.

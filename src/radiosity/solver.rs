@@ -482,8 +482,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let (min_res, max_res) = (self.settings.min_res, self.settings.max_res);
         // The floor falls by the same factor, to no less than STIFF_FLOOR (or the floor
         // given, if that is lower).
-        let floor = (f64::from(min_res) * share.sqrt())
-            .max(f64::from(Self::STIFF_FLOOR.min(min_res)));
+        let floor =
+            (f64::from(min_res) * share.sqrt()).max(f64::from(Self::STIFF_FLOOR.min(min_res)));
         let r = f64::from(max_res) * (power / reference * share).sqrt();
         let r = r.clamp(floor, f64::from(max_res));
         let even = |r: f64| (r / 2.0).round() as u32 * 2;

@@ -3,10 +3,12 @@
 //! the persistently mapped [`Staging`] buffer, one fence wait per shot, GPU timestamps around
 //! the raster and around the copy.
 //!
-//! With [`HemicubeDesc::depth_prepass`] (the default) the render pass draws the five faces
-//! twice in its one subpass: first depth only (no fragment shader, `GREATER` with writes),
-//! then with the analytic shader, depth `EQUAL` and no writes, so each visible pixel runs the
-//! expensive shader once instead of once per rasterised fragment. Draws in one subpass see the
+//! With [`HemicubeDesc::depth_prepass`] (the default) a shot at resolution
+//! [`PREPASS_FROM`] or more draws the five faces twice in the pass's one subpass: first depth
+//! only (no fragment shader, `GREATER` with writes), then with the analytic shader, depth
+//! `EQUAL` and no writes, so each visible pixel runs the expensive shader once instead of once
+//! per rasterised fragment. Below it the pass is drawn once: on lavapipe the second draw of
+//! the geometry costs more than the overdraw it saves there (measured in docs/results.md). Draws in one subpass see the
 //! depth earlier draws wrote (rasterisation order), so no dependency or second subpass is
 //! needed. The pixels are the single pass's bit for bit: both draws use the same vertex shader
 //! (`invariant gl_Position`), viewports and index list, and the colour draw takes the triangles
@@ -36,6 +38,11 @@ use glam::{DVec3, Mat4};
 use std::time::Instant;
 
 const COLOR_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
+
+/// The smallest resolution at which a shot draws the depth pre-pass (when it is on). On
+/// lavapipe, the room and the hall at fixed R, 100 shots, one pass against pre-pass: raster
+/// 0.84x / 0.67x at R 96, 0.94x / 0.86x at 128, 0.99x / 0.96x at 192, 1.06x / 1.02x at 256.
+pub const PREPASS_FROM: u32 = 192;
 const SCOPE_RASTER: u32 = 0;
 const SCOPE_COPY: u32 = 1;
 
@@ -61,9 +68,9 @@ pub struct HemicubeDesc {
     pub acos_scale: f32,
     /// Use the trivial ID-only fragment shader: the pass's timing floor (results meaningless).
     pub floor_shader: bool,
-    /// Draw depth first, then shade only the fragments at the nearest depth: the same pixels,
-    /// each visible pixel shaded once. Ignored with `floor_shader`, which stays one pass (its
-    /// shader costs less than a pre-pass).
+    /// Draw depth first, then shade only the fragments at the nearest depth, in shots at
+    /// [`PREPASS_FROM`] or more: the same pixels, each visible pixel shaded once. Ignored with
+    /// `floor_shader`, which stays one pass (its shader costs less than a pre-pass).
     pub depth_prepass: bool,
 }
 
@@ -92,16 +99,21 @@ pub struct VkHemicube {
     // Dropped in this order once `Drop` has waited for the device: the command buffer, the
     // pipeline and its descriptor set, the target, then the resources they use.
     commands: Commands,
+    /// The one-pass pipeline (`DepthMode::Nearest`).
     pipeline: GraphicsPipeline,
-    /// The depth-only pre-pass, drawn before `pipeline` (then `DepthMode::Equal`).
-    prepass: Option<GraphicsPipeline>,
+    /// The depth-only pre-pass and the colour pass drawn after it (`DepthMode::Equal`).
+    prepass: Option<(GraphicsPipeline, GraphicsPipeline)>,
+    /// Shots at this resolution or more draw the pre-pass (when there is one).
+    prepass_from: u32,
     target: ColorDepthTarget,
     mesh: Mesh,
-    /// Per-shot index list of the polygons drawn (host-visible, rewritten): after culling, or
-    /// all of them when a pre-pass needs the reversed order. With a pre-pass the list is
-    /// followed by the same triangles in reverse order, for the colour draw.
+    /// Per-shot index lists of the polygons drawn (host-visible, rewritten, grown on demand):
+    /// per face the polygons that can reach it, or one list for all faces. Where a shot draws
+    /// the pre-pass each list is followed by its triangles in reverse order, for the colour
+    /// draw.
     indices: Buffer,
-    index_count: u32,
+    /// Per face: the first index and the count of its list (count 0: not drawn).
+    ranges: [(u32, u32); 5],
     _polys: Buffer,
     _acos: Buffer,
     _texture: IdTexture,
@@ -197,33 +209,33 @@ impl VkHemicube {
             vk::BufferUsageFlags::INDEX_BUFFER,
             gpu_allocator::MemoryLocation::CpuToGpu,
         )?;
-        let pipeline = GraphicsPipeline::new(
-            gpu,
-            target.render_pass,
-            &GraphicsPipelineDesc {
-                what: "hemicube",
-                vert_spv: VERT_SPV,
-                frag_spv: Some(if desc.floor_shader {
-                    FLOOR_FRAG_SPV
-                } else {
-                    FRAG_SPV
-                }),
-                frag_constants: &[u32::from(desc.acos_table)],
-                push_size: std::mem::size_of::<Push>() as u32,
-                // The hemicube sees both sides: a back face occludes (the shader writes it 0).
-                cull_mode: vk::CullModeFlags::NONE,
-                depth: if prepass {
-                    DepthMode::Equal
-                } else {
-                    DepthMode::Nearest
+        let shaded = |what: &'static str, depth: DepthMode| {
+            GraphicsPipeline::new(
+                gpu,
+                target.render_pass,
+                &GraphicsPipelineDesc {
+                    what,
+                    vert_spv: VERT_SPV,
+                    frag_spv: Some(if desc.floor_shader {
+                        FLOOR_FRAG_SPV
+                    } else {
+                        FRAG_SPV
+                    }),
+                    frag_constants: &[u32::from(desc.acos_table)],
+                    push_size: std::mem::size_of::<Push>() as u32,
+                    // The hemicube sees both sides: a back face occludes (the shader writes
+                    // it 0).
+                    cull_mode: vk::CullModeFlags::NONE,
+                    depth,
+                    sampled: (texture.image.view, texture.sampler),
+                    storage: &[poly_buf.raw, acos_buf.raw],
                 },
-                sampled: (texture.image.view, texture.sampler),
-                storage: &[poly_buf.raw, acos_buf.raw],
-            },
-        )?;
+            )
+        };
+        let pipeline = shaded("hemicube", DepthMode::Nearest)?;
         // The same vertex shader, culling and layout; no fragment shader, no colour writes.
         let prepass = if prepass {
-            Some(GraphicsPipeline::new(
+            let depth = GraphicsPipeline::new(
                 gpu,
                 target.render_pass,
                 &GraphicsPipelineDesc {
@@ -237,7 +249,11 @@ impl VkHemicube {
                     sampled: (texture.image.view, texture.sampler),
                     storage: &[poly_buf.raw, acos_buf.raw],
                 },
-            )?)
+            )?;
+            Some((
+                depth,
+                shaded("hemicube after the pre-pass", DepthMode::Equal)?,
+            ))
         } else {
             None
         };
@@ -253,10 +269,11 @@ impl VkHemicube {
             commands,
             pipeline,
             prepass,
+            prepass_from: PREPASS_FROM,
             target,
             mesh,
             indices,
-            index_count: 0,
+            ranges: [(0, 0); 5],
             _polys: poly_buf,
             _acos: acos_buf,
             _texture: texture,
@@ -265,15 +282,25 @@ impl VkHemicube {
         })
     }
 
-    /// Whether this pass draws a depth pre-pass (asked for, and not the floor shader).
+    /// Whether this pass can draw a depth pre-pass (asked for, and not the floor shader).
     pub fn depth_prepass(&self) -> bool {
         self.prepass.is_some()
     }
 
-    /// Records one shot. `indexed`: draw the index list (`index_count` indices, with a
-    /// pre-pass followed by their reverse) rather than every vertex; `faces`: which faces to
-    /// draw (all when `None`).
-    fn record(&self, shot: &Shot, indexed: bool, faces: Option<[bool; 5]>) -> Result<()> {
+    /// Shots at resolution `res` or more draw the pre-pass, where there is one (default
+    /// [`PREPASS_FROM`]; 0: every shot, as the tests that compare its pixels ask).
+    pub fn set_prepass_from(&mut self, res: u32) {
+        self.prepass_from = res;
+    }
+
+    /// Whether a shot at `res` draws the pre-pass.
+    fn prepass_at(&self, res: u32) -> bool {
+        self.prepass.is_some() && res >= self.prepass_from
+    }
+
+    /// Records one shot: per face its index range (`ranges`; with a pre-pass followed by
+    /// their reverse) or, when `indexed` is false, every vertex on every face.
+    fn record(&self, shot: &Shot, indexed: bool) -> Result<()> {
         let d = &self.gpu.device;
         let res = shot.res;
         let area = vk::Extent2D {
@@ -305,7 +332,7 @@ impl VkHemicube {
         shooter[2][3] = centre[1];
         shooter[3][3] = centre[2];
         let pushes: Vec<(usize, Push)> = (0..5)
-            .filter(|&face| faces.is_none_or(|f| f[face]))
+            .filter(|&face| !indexed || self.ranges[face].1 > 0)
             .map(|face| {
                 let m: Mat4 = face_matrix(shot, face, self.origin, self.near).as_mat4();
                 let push = Push {
@@ -315,13 +342,13 @@ impl VkHemicube {
                 (face, push)
             })
             .collect();
-        // The pre-pass draws the list forwards; the colour draw after it the reversed copy
+        // The pre-pass draws each list forwards; the colour draw after it the reversed copy
         // that follows, so a depth tie goes to the triangle a single pass would keep.
         let draws = match &self.prepass {
-            Some(pre) => vec![(pre, 0), (&self.pipeline, self.index_count)],
-            None => vec![(&self.pipeline, 0)],
+            Some((depth, colour)) if self.prepass_at(res) => vec![(depth, false), (colour, true)],
+            _ => vec![(&self.pipeline, false)],
         };
-        for (pipeline, first_index) in draws {
+        for (pipeline, reversed) in draws {
             pipeline.bind(cmd);
             for (face, push) in &pushes {
                 let (x0, y0, w, h) = viewport(*face, res);
@@ -339,9 +366,11 @@ impl VkHemicube {
                     },
                 );
                 pipeline.push(cmd, push);
+                let (first, count) = self.ranges[*face];
+                let first = if reversed { first + count } else { first };
                 unsafe {
                     if indexed {
-                        d.cmd_draw_indexed(cmd, self.index_count, 1, first_index, 0, 0);
+                        d.cmd_draw_indexed(cmd, count, 1, first, 0, 0);
                     } else {
                         d.cmd_draw(cmd, self.mesh.vertex_count, 1, 0, 0);
                     }
@@ -356,24 +385,49 @@ impl VkHemicube {
         self.commands.end()
     }
 
-    /// Writes the index list of `polygons`' triangles, with a pre-pass followed by the same
-    /// triangles in reverse order (each triangle's corners in their own order, so its
-    /// provoking vertex and clipping stay the same).
-    fn write_indices(&mut self, polygons: impl Iterator<Item = usize>) -> Result<()> {
-        let mut list = Vec::with_capacity(self.mesh.vertex_count as usize);
-        for p in polygons {
-            let (first, count) = self.mesh.poly_vertices[p];
-            list.extend(first..first + count);
-        }
-        let count = list.len();
-        if self.prepass.is_some() {
-            list.reserve(count);
-            for k in (0..count / 3).rev() {
-                list.extend_from_within(3 * k..3 * k + 3);
+    /// Writes the index lists: per face (`lists[face]`, `None`: not drawn) its polygons'
+    /// triangles, each list followed, when `reversed`, by the same triangles in reverse order
+    /// (each triangle's corners in their own order, so its provoking vertex and clipping stay
+    /// the same). Faces given the same slice share one list. The buffer grows when it must
+    /// (nothing is in flight between shots).
+    fn write_indices(&mut self, lists: [Option<&[u32]>; 5], reversed: bool) -> Result<()> {
+        let mut list: Vec<u32> = Vec::with_capacity(self.mesh.vertex_count as usize);
+        let mut ranges = [(0u32, 0u32); 5];
+        for face in 0..5 {
+            let Some(polygons) = lists[face] else {
+                continue;
+            };
+            if let Some(same) =
+                (0..face).find(|&f| lists[f].is_some_and(|l| std::ptr::eq(l, polygons)))
+            {
+                ranges[face] = ranges[same];
+                continue;
             }
+            let first = list.len();
+            for &p in polygons {
+                let (v, count) = self.mesh.poly_vertices[p as usize];
+                list.extend(v..v + count);
+            }
+            let count = list.len() - first;
+            if reversed {
+                for k in (0..count / 3).rev() {
+                    list.extend_from_within(first + 3 * k..first + 3 * k + 3);
+                }
+            }
+            ranges[face] = (first as u32, count as u32);
+        }
+        let bytes = 4 * list.len() as u64;
+        if bytes > self.indices.size {
+            self.indices = Buffer::new(
+                &self.gpu,
+                "hemicube indices",
+                bytes.next_power_of_two(),
+                vk::BufferUsageFlags::INDEX_BUFFER,
+                gpu_allocator::MemoryLocation::CpuToGpu,
+            )?;
         }
         self.indices.write(&list)?;
-        self.index_count = count as u32;
+        self.ranges = ranges;
         Ok(())
     }
 }
@@ -381,16 +435,19 @@ impl VkHemicube {
 impl Hemicube for VkHemicube {
     fn render(&mut self, shot: &Shot) -> Result<Readback<'_>> {
         // One pass draws every vertex; a pre-pass needs the list for its reversed copy.
-        let indexed = self.prepass.is_some();
+        let indexed = self.prepass_at(shot.res);
         if indexed {
-            self.write_indices(0..self.mesh.poly_vertices.len())?;
+            let all: Vec<u32> = (0..self.mesh.poly_vertices.len() as u32).collect();
+            self.write_indices([Some(&all[..]); 5], true)?;
         }
-        self.render_impl(shot, indexed, None)
+        self.render_impl(shot, indexed)
     }
 
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>> {
-        self.write_indices(culling.polygons.iter().map(|&p| p as usize))?;
-        self.render_impl(shot, true, Some(culling.faces))
+        let lists =
+            std::array::from_fn(|f| culling.faces[f].then_some(&culling.face_polygons[f][..]));
+        self.write_indices(lists, self.prepass_at(shot.res))?;
+        self.render_impl(shot, true)
     }
 
     fn max_res(&self) -> u32 {
@@ -399,12 +456,7 @@ impl Hemicube for VkHemicube {
 }
 
 impl VkHemicube {
-    fn render_impl(
-        &mut self,
-        shot: &Shot,
-        indexed: bool,
-        faces: Option<[bool; 5]>,
-    ) -> Result<Readback<'_>> {
+    fn render_impl(&mut self, shot: &Shot, indexed: bool) -> Result<Readback<'_>> {
         if shot.res < 2 || !shot.res.is_multiple_of(2) || shot.res > self.max_res {
             return Err(Error::setting(
                 Setting::MaxRes,
@@ -414,7 +466,7 @@ impl VkHemicube {
                 ),
             ));
         }
-        self.record(shot, indexed, faces)?;
+        self.record(shot, indexed)?;
         let t0 = Instant::now();
         self.commands.submit_and_wait()?;
         let scopes = self.timer.read()?;
