@@ -88,10 +88,12 @@ fn solve_checked(
 // rho 0.9 and 0.99 at depths 2 and 4 and LOD biases 0, 0.5 and 1.5, to an error estimate of
 // 1e-4 (`--tolerance 1e-4`): every face within 0.3 % of E / (1 - rho) (the remaining unshot
 // power alone allows 1e-4; what is left is the form factors' lack of reciprocity, which moves
-// power between faces but not out of the box). At bias 0 and depth 4 texels are smaller than
-// pixels in places: the decode links the nodes that fall between pixel centres (before, they
-// received nothing: 3.5 % low), and what is left is one edge row of two faces about 2 % low
-// (0.79 % on the face mean, measured): within 1 %.
+// power between faces but not out of the box: 0.22-0.23 % at depth 2, the node-centre
+// quadrature of 4 x 4 nodes). At bias 0 and depth 4 texels are smaller than pixels in places:
+// the decode links the nodes that fall between pixel centres, including those along an edge
+// where the pixel's centre ray sees the polygon beyond it (measured 0.009-0.011 %; 3.5 % low
+// with no gaps linked, 0.79-0.85 % when a gap whose pixel showed another polygon counted as
+// hidden).
 #[test]
 fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
     let mut failures = Vec::new();
@@ -107,8 +109,7 @@ fn closed_boxes_come_out_right_whatever_the_depth_and_the_bias() {
                     err, report.stop.error_estimate[0]
                 );
                 assert_eq!(report.stop.reason, Some(StopReason::Converged));
-                let bound = if depth > 2 && bias == 0.0 { 1e-2 } else { 3e-3 };
-                if err >= bound {
+                if err >= 3e-3 {
                     failures.push(format!("rho {rho} depth {depth} bias {bias}: {err}"));
                 }
             }

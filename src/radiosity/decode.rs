@@ -11,9 +11,11 @@
 //!   light: tests/lights.rs `a_light_close_over_a_huge_floor`);
 //! - a node that falls between pixel centres is still linked: when a seen node's same-level
 //!   neighbour faces the shooter, nothing of it was seen, and the pixel its centre projects to
-//!   shows its own polygon, it was visible but sampled by no pixel centre (its texels are
-//!   smaller than pixels where the mip choice rounds down, as at LOD bias 0); it gets a
-//!   link with the analytic value of its centre (the f64 twin) and counts as seen ("gaps");
+//!   shows its own polygon, or another polygon that does not lie between the shooter and the
+//!   node's centre (a polygon meeting it at an edge, seen past that edge by the pixel's centre
+//!   ray), it was visible but sampled by no pixel centre (its texels are smaller than pixels
+//!   where the mip choice rounds down, as at LOD bias 0); it gets a link with the analytic
+//!   value of its centre (the f64 twin) and counts as seen ("gaps");
 //! - a node is partially occluded when a same-level neighbour in its polygon faces the shooter
 //!   but neither it, nor an ancestor, nor a descendant was seen (a gap counts as seen).
 //!
@@ -446,8 +448,17 @@ impl Decoder {
                     continue;
                 };
                 let shown = readback.pixels[py as usize * width + px as usize][0];
-                if whole(shown) != Some(poly as u32 + 1) {
-                    continue; // another polygon, or nothing, is in front of it: occluded
+                match whole(shown) {
+                    Some(id) if id == poly as u32 + 1 => {}
+                    // Another polygon: occluded if it lies between the shooter and the centre.
+                    Some(id) if id > 0 && (id as usize) <= scene.polygons.len() => {
+                        let other = &scene.polygons[id as usize - 1];
+                        if blocks(other, shot.centre, c) {
+                            continue;
+                        }
+                    }
+                    // Nothing, or a back face: occluded.
+                    _ => continue,
                 }
                 let analytic = match &self.acos_table {
                     None => point_to_polygon(c, polygon.normal, &shot.corners),
@@ -514,6 +525,30 @@ fn same_level_neighbours(node: NodeId) -> impl Iterator<Item = NodeId> {
         .map(move |(dx, dy)| (x + dx, y + dy))
         .filter(move |&(nx, ny)| nx >= 0 && ny >= 0 && nx < n && ny < n)
         .map(move |(nx, ny)| NodeId::new(node.level, nx as u32, ny as u32))
+}
+
+/// `polygon` crosses the segment from `eye` to `c`, short of `c` (it hides `c`): the segment
+/// meets its plane strictly between the two, inside its outline (a convex polygon; a point
+/// on its outline counts as inside).
+fn blocks(polygon: &Polygon, eye: DVec3, c: DVec3) -> bool {
+    let n = polygon.normal;
+    let d = c - eye;
+    let denom = n.dot(d);
+    if denom == 0.0 {
+        return false;
+    }
+    let t = n.dot(polygon.corners[0] - eye) / denom;
+    // A plane through `c` itself (a polygon meeting the node's at an edge) does not hide it.
+    if !(t > 0.0 && t < 1.0 - 1e-9) {
+        return false;
+    }
+    let p = eye + t * d;
+    let k = &polygon.corners;
+    let scale = (k[2] - k[0]).length_squared().max(f64::MIN_POSITIVE);
+    (0..4).all(|e| {
+        let (a, b) = (k[e], k[(e + 1) % 4]);
+        (b - a).cross(p - a).dot(n) >= -1e-9 * scale
+    })
 }
 
 /// A point `c` of `polygon` is in front of the shooter and the shooter in front of it.

@@ -756,9 +756,23 @@ fn a_visible_node_between_pixel_centres_is_linked_with_its_analytic_value() {
 
 #[test]
 fn a_node_hidden_behind_another_polygon_is_no_gap() {
-    let s = Setup::parallel();
+    // Polygon 2 is a black square at z = 0.5 over [0.2, 0.55]^2, between the emitter and the
+    // hidden node (2, 1, 1), whose centre (0.375, 0.375, 0) it hides from (0.5, 0.5, 1): the
+    // segment crosses z = 0.5 at (0.4375, 0.4375).
+    let mut polygons = Setup::parallel().scene.polygons;
+    polygons[2] = quad(
+        [
+            [0.2, 0.2, 0.5],
+            [0.55, 0.2, 0.5],
+            [0.55, 0.55, 0.5],
+            [0.2, 0.55, 0.5],
+        ],
+        0.0,
+        0.0,
+        2,
+    );
+    let s = Setup::new(polygons, 0.25);
     let hidden = node(2, 1, 1);
-    // Its area shows the black square (polygon 2): something is in front of it.
     let grid = projected_receiver(&s, hidden, pixel(2, NodeId::ROOT, 0.1));
     let mut decoder = Decoder::new(&s.hierarchy).unwrap();
     let mut links = Vec::new();
@@ -776,4 +790,65 @@ fn a_node_hidden_behind_another_polygon_is_no_gap() {
     for n in [node(2, 0, 1), node(2, 2, 1), node(2, 1, 0), node(2, 1, 2)] {
         assert!(link(&links, 1, n).partial, "{n:?}");
     }
+}
+
+#[test]
+fn a_node_whose_pixel_shows_a_polygon_that_does_not_hide_it_is_a_gap() {
+    // The same picture with polygon 2 where `parallel` has it, beside the receiver in its
+    // plane: the pixel's centre ray saw past the node's edge, and nothing lies between the
+    // shooter and the node's centre (a wall's row along the ceiling it meets, seen from the
+    // opposite wall at LOD bias 0, was lost this way: 17 % low in a closed box).
+    let s = Setup::parallel();
+    let gap = node(2, 1, 1);
+    let grid = projected_receiver(&s, gap, pixel(2, NodeId::ROOT, 0.1));
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    let mut links = Vec::new();
+    let stats = decoder.decode(
+        &grid.readback(),
+        &s.shot(0, NodeId::ROOT),
+        &s.hierarchy,
+        &s.scene,
+        Variant::HybridClamp,
+        &mut links,
+    );
+    let l = link(&links, 1, gap);
+    assert!(l.fill_in && !l.partial);
+    assert!(close(l.analytic_ff, under_emitter_ff(0.375, 0.375), 1e-6));
+    assert_eq!(stats.fill_ins, 1);
+    assert!(links.iter().all(|l| !l.partial));
+}
+
+#[test]
+fn blocks_is_the_segment_crossing_the_polygon_short_of_its_end() {
+    let square = quad(
+        [[0., 0., 0.5], [1., 0., 0.5], [1., 1., 0.5], [0., 1., 0.5]],
+        0.5,
+        0.0,
+        0,
+    );
+    let eye = DVec3::new(0.5, 0.5, 1.0);
+    assert!(blocks(&square, eye, DVec3::new(0.5, 0.5, 0.0)));
+    // Through its plane outside its outline; ending on its plane; not reaching it.
+    assert!(!blocks(&square, eye, DVec3::new(3.0, 0.5, 0.0)));
+    assert!(!blocks(&square, eye, DVec3::new(0.5, 0.5, 0.5)));
+    assert!(!blocks(&square, eye, DVec3::new(0.5, 0.5, 0.7)));
+    // Parallel to its plane.
+    assert!(!blocks(
+        &square,
+        DVec3::new(0.0, 0.0, 0.5),
+        DVec3::new(1.0, 1.0, 0.5)
+    ));
+    // A triangle (last corner repeated).
+    let tri = Polygon::new(
+        &[
+            DVec3::new(0., 0., 0.5),
+            DVec3::new(1., 0., 0.5),
+            DVec3::new(0., 1., 0.5),
+        ],
+        [0.5; 3],
+        [0.0; 3],
+        0,
+    );
+    assert!(blocks(&tri, eye, DVec3::new(0.1, 0.1, 0.0)));
+    assert!(!blocks(&tri, eye, DVec3::new(1.5, 1.5, 0.0)));
 }
