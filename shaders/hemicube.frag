@@ -17,7 +17,10 @@ struct Poly {
     vec4 corner[4]; // xyz relative to the scene centre
     vec4 normal;    // xyz unit normal, w = the polygon's depth (finest level)
 };
-layout(std430, set = 0, binding = 1) readonly buffer Polys { Poly polys[]; };
+// The polygons' records as five RGBA32F texels each (binding 1's bytes, viewed as a texel
+// buffer): a texel fetch is gathered in vector code on lavapipe, where the storage-buffer read
+// per lane cost about 40 % of this pass.
+layout(set = 0, binding = 3) uniform samplerBuffer poly_texels;
 layout(std430, set = 0, binding = 2) readonly buffer AcosTable { float acos_scale; uint acos_entries[]; };
 
 layout(location = 0) in vec3 in_pos;
@@ -29,7 +32,10 @@ layout(location = 0) out vec4 out_id;
 #include "param.glsl"
 
 void main() {
-    Poly q = polys[in_poly];
+    int r = 5 * int(in_poly);
+    Poly q = Poly(vec4[4](texelFetch(poly_texels, r), texelFetch(poly_texels, r + 1),
+                          texelFetch(poly_texels, r + 2), texelFetch(poly_texels, r + 3)),
+                  texelFetch(poly_texels, r + 4));
     vec3 n = q.normal.xyz;
     vec2 uv = inverse_bilinear(in_pos, q.corner[0].xyz, q.corner[1].xyz, q.corner[2].xyz, q.corner[3].xyz, n);
     // The hardware's mip choice from the parameter's screen-space derivatives. They are taken

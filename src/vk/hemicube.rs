@@ -17,11 +17,13 @@
 //!
 //! The scene is uploaded once: every polygon's triangles in one vertex buffer (positions
 //! relative to the scene's centre, plus the polygon index), the polygons' corners, normals and
-//! depths in a storage buffer the fragment shader reads, and the shared ID texture.
+//! depths in one buffer the fragment shader reads as a uniform texel buffer (five RGBA32F
+//! texels a polygon: lavapipe gathers texel fetches in vector code, storage-buffer reads lane
+//! by lane), and the shared ID texture.
 
 use super::commands::Commands;
 use super::id_texture::IdTexture;
-use super::memory::{Buffer, Staging};
+use super::memory::{Buffer, Staging, TexelView};
 use super::mesh::{corners_relative, relative, Mesh};
 use super::pipeline::{DepthMode, GraphicsPipeline, GraphicsPipelineDesc};
 use super::target::{read_rgba32f, ColorDepthTarget, TargetDesc};
@@ -114,6 +116,7 @@ pub struct VkHemicube {
     indices: Buffer,
     /// Per face: the first index and the count of its list (count 0: not drawn).
     ranges: [(u32, u32); 5],
+    _poly_view: TexelView,
     _polys: Buffer,
     _acos: Buffer,
     _texture: IdTexture,
@@ -164,12 +167,24 @@ impl VkHemicube {
                 ],
             })
             .collect();
+        // Read by the fragment shader as RGBA32F texels, five per polygon: a texel fetch is
+        // gathered in vector code on lavapipe, a storage-buffer read per lane is not.
+        let texels = 5 * polys.len().max(1) as u64;
+        let limit = u64::from(gpu.limits().max_texel_buffer_elements);
+        if texels > limit {
+            return Err(Error::DeviceLimit(format!(
+                "{} polygons need {texels} texels of polygon records; this device's texel buffers hold {limit} ({} polygons)",
+                polys.len(),
+                limit / 5
+            )));
+        }
         let poly_buf = Buffer::with_data(
             gpu,
             "hemicube polygons",
             &polys,
-            vk::BufferUsageFlags::STORAGE_BUFFER,
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER,
         )?;
+        let poly_view = TexelView::new(gpu, &poly_buf, vk::Format::R32G32B32A32_SFLOAT)?;
         // The table buffer: f32 scale then the u16 entries packed two per u32.
         let mut acos_words = vec![desc.acos_scale.to_bits()];
         let entries = if desc.acos_entries.is_empty() {
@@ -229,6 +244,7 @@ impl VkHemicube {
                     depth,
                     sampled: (texture.image.view, texture.sampler),
                     storage: &[poly_buf.raw, acos_buf.raw],
+                    texel: &[poly_view.raw],
                 },
             )
         };
@@ -248,6 +264,7 @@ impl VkHemicube {
                     depth: DepthMode::Nearest,
                     sampled: (texture.image.view, texture.sampler),
                     storage: &[poly_buf.raw, acos_buf.raw],
+                    texel: &[poly_view.raw],
                 },
             )?;
             Some((
@@ -274,6 +291,7 @@ impl VkHemicube {
             mesh,
             indices,
             ranges: [(0, 0); 5],
+            _poly_view: poly_view,
             _polys: poly_buf,
             _acos: acos_buf,
             _texture: texture,

@@ -138,6 +138,35 @@ impl Drop for Buffer {
     }
 }
 
+/// A view of a whole [`Buffer`] as a uniform texel buffer of `format` texels (the buffer must
+/// have been made with `UNIFORM_TEXEL_BUFFER` usage and outlive the view).
+pub struct TexelView {
+    pub raw: vk::BufferView,
+    gpu: Gpu,
+}
+
+impl TexelView {
+    pub fn new(gpu: &Gpu, buffer: &Buffer, format: vk::Format) -> Result<TexelView> {
+        let info = vk::BufferViewCreateInfo::default()
+            .buffer(buffer.raw)
+            .format(format)
+            .offset(0)
+            .range(vk::WHOLE_SIZE);
+        let raw = unsafe { gpu.device.create_buffer_view(&info, None) }
+            .map_err(vk_err("vkCreateBufferView"))?;
+        Ok(TexelView {
+            raw,
+            gpu: gpu.clone(),
+        })
+    }
+}
+
+impl Drop for TexelView {
+    fn drop(&mut self) {
+        unsafe { self.gpu.device.destroy_buffer_view(self.raw, None) };
+    }
+}
+
 /// A 2D image with its allocation and one view of all its mip levels.
 pub struct Image {
     pub raw: vk::Image,

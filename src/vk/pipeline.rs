@@ -31,6 +31,8 @@ pub(crate) struct GraphicsPipelineDesc<'a> {
     pub sampled: (vk::ImageView, vk::Sampler),
     /// Bindings 1, 2, ...: whole buffers.
     pub storage: &'a [vk::Buffer],
+    /// The bindings after those: uniform texel buffers.
+    pub texel: &'a [vk::BufferView],
 }
 
 /// The depth test and write of a [`GraphicsPipeline`] (reversed-Z: greater is nearer).
@@ -91,6 +93,12 @@ impl GraphicsPipeline {
                     (1..=desc.storage.len())
                         .map(|b| binding(b, vk::DescriptorType::STORAGE_BUFFER)),
                 )
+                .chain((0..desc.texel.len()).map(|t| {
+                    binding(
+                        1 + desc.storage.len() + t,
+                        vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+                    )
+                }))
                 .collect();
         let info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings);
         self.set_layout = unsafe { d.create_descriptor_set_layout(&info, None) }
@@ -103,6 +111,12 @@ impl GraphicsPipeline {
             sizes.push(vk::DescriptorPoolSize {
                 ty: vk::DescriptorType::STORAGE_BUFFER,
                 descriptor_count: desc.storage.len() as u32,
+            });
+        }
+        if !desc.texel.is_empty() {
+            sizes.push(vk::DescriptorPoolSize {
+                ty: vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+                descriptor_count: desc.texel.len() as u32,
             });
         }
         let pool_info = vk::DescriptorPoolCreateInfo::default()
@@ -145,6 +159,13 @@ impl GraphicsPipeline {
                 .dst_binding(i as u32 + 1)
                 .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                 .buffer_info(info)
+        }))
+        .chain(desc.texel.iter().enumerate().map(|(t, view)| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(self.set)
+                .dst_binding((1 + desc.storage.len() + t) as u32)
+                .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                .texel_buffer_view(std::slice::from_ref(view))
         }))
         .collect();
         unsafe { d.update_descriptor_sets(&writes, &[]) };

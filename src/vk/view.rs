@@ -189,6 +189,7 @@ impl VkView {
                 depth: DepthMode::Nearest,
                 sampled: (atlas_image.view, sampler.raw),
                 storage: &[poly_buf.raw],
+                texel: &[],
             },
         )?;
         let commands = Commands::new(gpu)?;
