@@ -142,6 +142,51 @@ pub struct Difference {
     /// The reference's level and own error estimate.
     pub reference_level: u8,
     pub reference_error_estimate: f64,
+    /// Per object (in the scene's order, objects of no area left out): its area-weighted mean
+    /// radiosity in the solution and in the reference.
+    pub objects: Vec<ObjectMeans>,
+}
+
+/// One object's mean radiosity in a solution and in the reference.
+#[derive(Clone, Debug, Serialize)]
+pub struct ObjectMeans {
+    pub name: String,
+    pub area: f64,
+    pub solution: Rgb,
+    pub reference: Rgb,
+}
+
+impl ObjectMeans {
+    /// `solution / reference - 1` of the channel sums (0 when the reference is black).
+    pub fn relative(&self) -> f64 {
+        let (s, r): (f64, f64) = (self.solution.iter().sum(), self.reference.iter().sum());
+        if r > 0.0 {
+            s / r - 1.0
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Every object's mean radiosity in `solution` (pushed and pulled) and in `reference`.
+pub fn object_means(
+    scene: &Scene,
+    reference: &Reference,
+    solution: &Hierarchy,
+) -> Result<Vec<ObjectMeans>> {
+    let theirs = reference_hierarchy(scene, reference)?.object_means(scene);
+    Ok(solution
+        .object_means(scene)
+        .into_iter()
+        .zip(theirs)
+        .filter(|((_, area, _), _)| *area > 0.0)
+        .map(|((name, area, solution), (_, _, reference))| ObjectMeans {
+            name,
+            area,
+            solution,
+            reference,
+        })
+        .collect())
 }
 
 /// Checks a full-colour scale: finite and positive.
@@ -188,6 +233,7 @@ pub fn difference(
         }
     }
     let frac = |a: f64| if lit_area > 0.0 { a / lit_area } else { 0.0 };
+    let objects = object_means(scene, reference, solution)?;
     let h = patch_hierarchy(scene, reference.level, |p, node| {
         // The leaf is the patch, or (a polygon the depth rule keeps coarser) its first patch.
         let s = reference.level - node.level;
@@ -210,6 +256,7 @@ pub fn difference(
             darker_fraction: frac(darker),
             reference_level: reference.level,
             reference_error_estimate: reference.error_estimate,
+            objects,
         },
     ))
 }

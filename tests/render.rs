@@ -922,3 +922,43 @@ fn render_reference_and_difference_refuse_bad_command_lines_cleanly() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// The per-object means `render --difference` prints: the reference against itself is exact
+// on every object, and a reference one object of which is 10 % brighter puts that object, and
+// only it, at 1 / 1.1 - 1.
+#[test]
+fn object_means_against_the_reference_are_exact_on_the_reference_itself() {
+    let scene = perpendicular_squares(0.5);
+    let dir = temp_dir("object-means");
+    let rs = miprad::bench::BenchSettings::default_reference(&scene, true);
+    let reference = miprad::reference::solve_cached(&scene, &rs, &dir).expect("reference");
+    let ref_h = miprad::difference::reference_hierarchy(&scene, &reference).expect("hierarchy");
+    let same = miprad::difference::object_means(&scene, &reference, &ref_h).expect("means");
+    assert!(!same.is_empty());
+    for o in &same {
+        assert!(o.relative().abs() < 1e-12, "{}: {}", o.name, o.relative());
+    }
+    let lit = same
+        .iter()
+        .position(|o| o.reference.iter().sum::<f64>() > 0.0)
+        .expect("a lit object");
+    let mut brighter = reference.clone();
+    for (p, poly) in scene.polygons.iter().enumerate() {
+        if scene.objects[poly.object] == same[lit].name {
+            for b in &mut brighter.radiosity[p] {
+                *b = b.map(|v| 1.1 * v);
+            }
+        }
+    }
+    let means = miprad::difference::object_means(&scene, &brighter, &ref_h).expect("means");
+    for (k, o) in means.iter().enumerate() {
+        let want = if k == lit { 1.0 / 1.1 - 1.0 } else { 0.0 };
+        assert!(
+            (o.relative() - want).abs() < 1e-12,
+            "{}: {} vs {want}",
+            o.name,
+            o.relative()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

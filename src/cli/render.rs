@@ -528,6 +528,21 @@ fn write_difference(
         100.0 * d.brighter_fraction,
         100.0 * d.darker_fraction
     );
+    let means: Vec<String> = d
+        .objects
+        .iter()
+        .map(|o| format!("{} {:+.1} %", o.name, 100.0 * o.relative()))
+        .collect();
+    let worst = d
+        .objects
+        .iter()
+        .map(|o| o.relative().abs())
+        .fold(0.0, f64::max);
+    println!(
+        "object means against the reference (channels summed; worst {:.1} %): {}",
+        100.0 * worst,
+        means.join(", ")
+    );
     println!(
         "wrote {} (red: ours brighter, blue: darker, full colour at {:.0} %; grey: dark, not counted; bar below: -{:.0} % to +{:.0} %)",
         path.display(),
