@@ -98,7 +98,8 @@ pub(crate) struct ReferenceArgs {
     /// reference, per reference patch: red where ours is brighter, blue where darker, white where
     /// equal, full colour at --difference-scale; grey: patches the reference leaves dark, which
     /// the measure does not count; a colour bar below, from -scale (left) to +scale (right).
-    /// Prints the area-weighted RMS relative difference over the lit patches (the bench's).
+    /// Prints the area-weighted RMS relative difference over the lit patches (the bench's) and
+    /// every object's mean against the reference's.
     #[arg(
         long,
         value_name = "FILE.png",
