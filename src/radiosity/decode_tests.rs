@@ -754,6 +754,23 @@ fn a_visible_node_between_pixel_centres_is_linked_with_its_analytic_value() {
     assert_eq!(links.len(), 15);
 }
 
+/// The emitter's root shot of the receiver seen whole, but for `node`'s area, which shows
+/// polygon 2's root; decoded with hybrid-clamp.
+fn decode_with_polygon_2_over(s: &Setup, node: NodeId) -> (Vec<Link>, DecodeStats) {
+    let grid = projected_receiver(s, node, pixel(2, NodeId::ROOT, 0.1));
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    let mut links = Vec::new();
+    let stats = decoder.decode(
+        &grid.readback(),
+        &s.shot(0, NodeId::ROOT),
+        &s.hierarchy,
+        &s.scene,
+        Variant::HybridClamp,
+        &mut links,
+    );
+    (links, stats)
+}
+
 #[test]
 fn a_node_hidden_behind_another_polygon_is_no_gap() {
     // Polygon 2 is a black square at z = 0.5 over [0.2, 0.55]^2, between the emitter and the
@@ -773,17 +790,7 @@ fn a_node_hidden_behind_another_polygon_is_no_gap() {
     );
     let s = Setup::new(polygons, 0.25);
     let hidden = node(2, 1, 1);
-    let grid = projected_receiver(&s, hidden, pixel(2, NodeId::ROOT, 0.1));
-    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
-    let mut links = Vec::new();
-    let stats = decoder.decode(
-        &grid.readback(),
-        &s.shot(0, NodeId::ROOT),
-        &s.hierarchy,
-        &s.scene,
-        Variant::HybridClamp,
-        &mut links,
-    );
+    let (links, stats) = decode_with_polygon_2_over(&s, hidden);
     assert!(links.iter().all(|l| l.node != hidden || l.polygon != 1));
     assert_eq!(stats.fill_ins, 0);
     // Its four neighbours are partially occluded.
@@ -800,17 +807,7 @@ fn a_node_whose_pixel_shows_a_polygon_that_does_not_hide_it_is_a_gap() {
     // opposite wall at LOD bias 0, was lost this way: 17 % low in a closed box).
     let s = Setup::parallel();
     let gap = node(2, 1, 1);
-    let grid = projected_receiver(&s, gap, pixel(2, NodeId::ROOT, 0.1));
-    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
-    let mut links = Vec::new();
-    let stats = decoder.decode(
-        &grid.readback(),
-        &s.shot(0, NodeId::ROOT),
-        &s.hierarchy,
-        &s.scene,
-        Variant::HybridClamp,
-        &mut links,
-    );
+    let (links, stats) = decode_with_polygon_2_over(&s, gap);
     let l = link(&links, 1, gap);
     assert!(l.fill_in && !l.partial);
     assert!(close(l.analytic_ff, under_emitter_ff(0.375, 0.375), 1e-6));
