@@ -17,4 +17,4 @@ SCENE=scenes/cornell/cornell.obj
 SIZE=(--width 256 --height 256 --cache "$CACHE" --reference-level 3 --reference-points 16)
 "$M" render "$SCENE" --reference -o docs/cornell-reference.png "${SIZE[@]}" | grep -E '^(reference|wrote)'
 "$M" render "$SCENE" -o docs/cornell-ours.png --difference docs/cornell-difference.png "${SIZE[@]}" |
-    grep -E '^(stopped|reference|difference|wrote)'
+    grep -E '^(stopped|reference|difference|object|wrote)'

@@ -236,9 +236,9 @@ fn exact_depth_ties_go_to_the_first_drawn_as_in_one_pass() {
     let back_first = lamp_over("back face first", back, floor);
     let twins = lamp_over("twins", floor, floor);
     let shots: Vec<Shot> = [16, 64, 256].map(|r| root_shot(&twins, 0, r)).into();
-    // Drawn whole, the back face ties with the floor everywhere and wins; culled, it is left
-    // out and the floor is seen.
-    assert!(assert_identical("back face first", &back_first, &shots) > 0);
+    // The back face ties with the floor everywhere and wins, whole and culled alike (back
+    // faces are not left out: they occlude), so nothing is seen, with the pre-pass or without.
+    assert_eq!(assert_identical("back face first", &back_first, &shots), 0);
     assert!(assert_identical("twins", &twins, &shots) > 0);
     let gpu = gpu();
     let mut s = SolveSettings::for_scene(&twins);

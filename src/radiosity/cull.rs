@@ -2,9 +2,11 @@
 //! draw:
 //! - polygons wholly behind the shooter's plane (the shooter itself and anything coplanar
 //!   included) cannot be seen;
-//! - polygons whose back faces the shooter write only "nothing" and occlude only what their
-//!   object's front faces already hide: culled, on the premise that solids are closed (an open
-//!   one-sided sheet would let light through from behind; `--no-leave-out` draws them);
+//! - polygons whose back faces the shooter are NOT left out: they write "nothing" but occlude.
+//!   Culling them assumed closed solids, and a shooter can sit inside one: a coarse link
+//!   pushes energy down to the leaves of a floor under a block too, and their shots then
+//!   passed through the block (the Cornell box's objects 0.2-0.9 points brighter against the
+//!   reference; drawing them cost nothing measurable in the room and the hall);
 //! - each hemicube face draws only the polygons that can reach its frustum, and a face that
 //!   none reaches needs no draw;
 //! - when every remaining polygon lies in front of every other's plane, nothing can occlude
@@ -27,9 +29,7 @@ impl Culling {
         let n = shot.normal;
         let mut polygons = Vec::new();
         for (i, p) in scene.polygons.iter().enumerate() {
-            let in_front = p.corners.iter().any(|&q| (q - c).dot(n) > eps);
-            let facing = p.normal.dot(c - p.corners[0]) > eps;
-            if in_front && facing {
+            if p.corners.iter().any(|&q| (q - c).dot(n) > eps) {
                 polygons.push(i as u32);
             }
         }
@@ -151,7 +151,7 @@ mod tests {
     }
 
     #[test]
-    fn a_block_inside_is_an_occluder_and_back_faces_are_culled() {
+    fn a_square_inside_is_an_occluder_from_either_side() {
         let mut scene = unit_box();
         // A small upward-facing square floating inside; its back faces the ceiling.
         scene.polygons.push(quad([
@@ -160,11 +160,10 @@ mod tests {
             [0.6, 0.6, 0.5],
             [0.4, 0.6, 0.5],
         ]));
+        // Its back faces the floor: drawn all the same (it shadows the floor's shots too).
         let from_floor = Culling::for_shot(&scene, &shot_from(&scene, 0), 1e-9);
-        assert!(
-            !from_floor.polygons.contains(&6),
-            "its back faces the floor"
-        );
+        assert!(from_floor.polygons.contains(&6));
+        assert!(!from_floor.no_occluder, "the square shadows the ceiling");
         let from_ceiling = Culling::for_shot(&scene, &shot_from(&scene, 1), 1e-9);
         assert!(from_ceiling.polygons.contains(&6));
         assert!(!from_ceiling.no_occluder, "the square shadows the floor");
