@@ -89,7 +89,7 @@ pub struct ObjectResult {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LeftOutKind {
-    /// Polygon draws culled before the draw (behind the shooter or facing away).
+    /// Polygon draws culled before the draw (behind the shooter's plane).
     CulledDraws,
     /// Hemicube faces that saw no geometry.
     EmptyFaces,
@@ -334,7 +334,7 @@ fn left_out<H: Hemicube>(solver: &Solver<'_, H>) -> Vec<LeftOut> {
     vec![
         item(
             LeftOutKind::CulledDraws,
-            "polygon draws culled before the draw (behind the shooter or facing away)",
+            "polygon draws culled before the draw (behind the shooter's plane)",
             c.polygons_culled,
             Some(c.vertices_culled as f64),
             Some("vertices not drawn"),

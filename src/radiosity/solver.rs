@@ -211,7 +211,7 @@ pub struct StageTimes {
 /// What the shots left out (see [`crate::radiosity::cull`]), summed over shots.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct LeftOutCounts {
-    /// Polygon draws culled (behind the shooter or facing away).
+    /// Polygon draws culled (behind the shooter's plane).
     pub polygons_culled: u64,
     /// Vertices not drawn because of it (per face drawn).
     pub vertices_culled: u64,
