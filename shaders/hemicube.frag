@@ -17,11 +17,10 @@ struct Poly {
     vec4 corner[4]; // xyz relative to the scene centre
     vec4 normal;    // xyz unit normal, w = the polygon's depth (finest level)
 };
-// The polygons' records as five RGBA32F texels each (binding 1's bytes, viewed as a texel
-// buffer): a texel fetch is gathered in vector code on lavapipe, where the storage-buffer read
-// per lane cost about 40 % of this pass.
-layout(set = 0, binding = 3) uniform samplerBuffer poly_texels;
-layout(std430, set = 0, binding = 2) readonly buffer AcosTable { float acos_scale; uint acos_entries[]; };
+layout(std430, set = 0, binding = 1) readonly buffer AcosTable { float acos_scale; uint acos_entries[]; };
+// The polygons' records as five RGBA32F texels each: a texel fetch is gathered in vector code
+// on lavapipe, where a storage-buffer read per lane cost about 40 % of this pass.
+layout(set = 0, binding = 2) uniform samplerBuffer poly_texels;
 
 layout(location = 0) in vec3 in_pos;
 layout(location = 1) flat in uint in_poly;

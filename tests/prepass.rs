@@ -79,9 +79,9 @@ fn pixels_with(session: &mut Session, shot: &Shot, culling: Option<&Culling>) ->
 /// `culling` with every kept polygon drawn on every face it draws.
 fn every_polygon_on_every_face(culling: &Culling) -> Culling {
     let mut all = culling.clone();
-    for face in 0..5 {
-        if all.faces[face] {
-            all.face_polygons[face] = all.polygons.clone();
+    for list in &mut all.face_polygons {
+        if !list.is_empty() {
+            *list = culling.polygons.clone();
         }
     }
     all

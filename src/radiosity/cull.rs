@@ -36,7 +36,7 @@ impl Culling {
         // Per face, the kept polygons not wholly outside one of its frustum's planes. The
         // faces' axes are the shot's frame up to sign and order, so each corner's three
         // coordinates are taken once.
-        let frustums: Vec<_> = (0..5).map(|face| face_frustum(shot, face)).collect();
+        let frustums: [_; 5] = std::array::from_fn(|face| face_frustum(shot, face));
         let mut face_polygons: [Vec<u32>; 5] = Default::default();
         for &i in &polygons {
             let corners = &scene.polygons[i as usize].corners;
@@ -61,7 +61,6 @@ impl Culling {
                 }
             }
         }
-        let faces = face_polygons.each_ref().map(|l| !l.is_empty());
         // The proof is quadratic in the polygons kept, so it is only tried for up to
         // NO_OCCLUDER_PROOF_MAX of them (a few ms per shot); larger shots run the pass.
         let no_occluder = polygons.len() <= NO_OCCLUDER_PROOF_MAX
@@ -78,7 +77,6 @@ impl Culling {
         Culling {
             culled: scene.polygons.len() - polygons.len(),
             polygons,
-            faces,
             face_polygons,
             no_occluder,
         }
@@ -134,7 +132,7 @@ mod tests {
         assert_eq!(c.polygons, vec![1, 2, 3, 4, 5]);
         assert_eq!(c.culled, 1);
         assert!(c.no_occluder);
-        assert_eq!(c.faces, [true; 5]);
+        assert_eq!(c.faces(), [true; 5]);
         // From the floor's centre the ceiling lies above 45 degrees on every side: only the
         // top face draws it. Every wall reaches the top face and its own side face.
         assert!(c.face_polygons[0].contains(&1));
@@ -186,6 +184,6 @@ mod tests {
             vec!["a".into()],
         );
         let c = Culling::for_shot(&scene, &shot_from(&scene, 0), 1e-9);
-        assert_eq!(c.faces, [true, false, false, false, false]);
+        assert_eq!(c.faces(), [true, false, false, false, false]);
     }
 }

@@ -55,8 +55,6 @@ impl Shot {
 pub struct Culling {
     /// Polygons to draw, in scene order.
     pub polygons: Vec<u32>,
-    /// Hemicube faces to draw (0 = top): those whose `face_polygons` is not empty.
-    pub faces: [bool; 5],
     /// Per face, the polygons of `polygons` that can reach its frustum, in scene order: a
     /// polygon whose corners all lie outside one of the face's planes is drawn only to the
     /// faces it can show in (the rest of its draws would be clipped away whole).
@@ -65,6 +63,13 @@ pub struct Culling {
     pub no_occluder: bool,
     /// Polygons left out of the draw.
     pub culled: usize,
+}
+
+impl Culling {
+    /// Hemicube faces to draw (0 = top): those some polygon reaches.
+    pub fn faces(&self) -> [bool; 5] {
+        self.face_polygons.each_ref().map(|l| !l.is_empty())
+    }
 }
 
 /// GPU and CPU time of one hemicube render, seconds.

@@ -520,7 +520,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             let c = Culling::for_shot(self.scene, &shot, self.plane_eps);
             self.left_out.cull_s += t.elapsed().as_secs_f64();
             self.left_out.polygons_culled += c.culled as u64;
-            let faces_drawn = c.faces.iter().filter(|&&f| f).count() as u64;
+            let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
             self.left_out.faces_skipped += 5 - faces_drawn;
             let drawn: u64 = c
                 .polygons

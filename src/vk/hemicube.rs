@@ -8,8 +8,8 @@
 //! only (no fragment shader, `GREATER` with writes), then with the analytic shader, depth
 //! `EQUAL` and no writes, so each visible pixel runs the expensive shader once instead of once
 //! per rasterised fragment. Below it the pass is drawn once: on lavapipe the second draw of
-//! the geometry costs more than the overdraw it saves there (measured in docs/results.md). Draws in one subpass see the
-//! depth earlier draws wrote (rasterisation order), so no dependency or second subpass is
+//! the geometry costs more than the overdraw it saves there (measured in docs/results.md).
+//! Draws in one subpass see the depth earlier draws wrote (rasterisation order), so no dependency or second subpass is
 //! needed. The pixels are the single pass's bit for bit: both draws use the same vertex shader
 //! (`invariant gl_Position`), viewports and index list, and the colour draw takes the triangles
 //! in reverse order, because among fragments tied at the nearest depth `GREATER` keeps the
@@ -76,7 +76,7 @@ pub struct HemicubeDesc {
     pub depth_prepass: bool,
 }
 
-/// One polygon as the fragment shader reads it (std430).
+/// One polygon as the fragment shader reads it: five RGBA32F texels.
 #[repr(C)]
 #[derive(Clone, Copy)]
 struct PolyGpu {
@@ -167,8 +167,8 @@ impl VkHemicube {
                 ],
             })
             .collect();
-        // Read by the fragment shader as RGBA32F texels, five per polygon: a texel fetch is
-        // gathered in vector code on lavapipe, a storage-buffer read per lane is not.
+        // Read by the fragment shader as RGBA32F texels, five per polygon (binding 2): a texel
+        // fetch is gathered in vector code on lavapipe, a storage-buffer read per lane is not.
         let texels = 5 * polys.len().max(1) as u64;
         let limit = u64::from(gpu.limits().max_texel_buffer_elements);
         if texels > limit {
@@ -182,7 +182,7 @@ impl VkHemicube {
             gpu,
             "hemicube polygons",
             &polys,
-            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER,
+            vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER,
         )?;
         let poly_view = TexelView::new(gpu, &poly_buf, vk::Format::R32G32B32A32_SFLOAT)?;
         // The table buffer: f32 scale then the u16 entries packed two per u32.
@@ -243,7 +243,7 @@ impl VkHemicube {
                     cull_mode: vk::CullModeFlags::NONE,
                     depth,
                     sampled: (texture.image.view, texture.sampler),
-                    storage: &[poly_buf.raw, acos_buf.raw],
+                    storage: &[acos_buf.raw],
                     texel: &[poly_view.raw],
                 },
             )
@@ -263,7 +263,7 @@ impl VkHemicube {
                     cull_mode: vk::CullModeFlags::NONE,
                     depth: DepthMode::Nearest,
                     sampled: (texture.image.view, texture.sampler),
-                    storage: &[poly_buf.raw, acos_buf.raw],
+                    storage: &[acos_buf.raw],
                     texel: &[poly_view.raw],
                 },
             )?;
@@ -462,8 +462,10 @@ impl Hemicube for VkHemicube {
     }
 
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>> {
-        let lists =
-            std::array::from_fn(|f| culling.faces[f].then_some(&culling.face_polygons[f][..]));
+        let lists = culling
+            .face_polygons
+            .each_ref()
+            .map(|l| (!l.is_empty()).then_some(&l[..]));
         self.write_indices(lists, self.prepass_at(shot.res))?;
         self.render_impl(shot, true)
     }
