@@ -122,6 +122,13 @@ pub(crate) struct ReferenceArgs {
     /// Reference receiver points: each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners [default: 2^(5 - level), at most 8, as the bench's].
     #[arg(long, value_name = "K", requires = "uses_reference")]
     pub reference_points: Option<u32>,
+    /// With --difference: also trace N paths per object (points uniform over its area) with a
+    /// Monte Carlo path tracer, an oracle free of any patch discretisation, and print every
+    /// object's mean in the solution, the reference and the path tracer (with its standard
+    /// error).
+    #[arg(long, value_name = "N", requires = "difference",
+          value_parser = clap::value_parser!(u64).range(2..))]
+    pub path_trace: Option<u64>,
     /// Where the reference is cached (default: the output image's directory).
     #[arg(long, value_name = "DIR", requires = "uses_reference")]
     pub cache: Option<PathBuf>,
@@ -544,6 +551,9 @@ fn write_difference(
         100.0 * worst,
         means.join(", ")
     );
+    if let Some(paths) = args.reference.path_trace {
+        print_path_traced(scene, &d, paths);
+    }
     println!(
         "wrote {} (red: ours brighter, blue: darker, full colour at {:.0} %; grey: dark, not counted; bar below: -{:.0} % to +{:.0} %)",
         path.display(),
@@ -552,6 +562,46 @@ fn write_difference(
         100.0 * scale
     );
     Ok(d)
+}
+
+/// `--path-trace`: every object's mean in the solution and the reference against a path
+/// tracer's, one line each.
+fn print_path_traced(scene: &Scene, d: &Difference, paths: u64) {
+    let t = std::time::Instant::now();
+    let traced = reference::path::object_means(
+        scene,
+        &reference::path::PathSettings {
+            paths_per_object: paths,
+            seed: 1,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        },
+    );
+    println!(
+        "path tracer: {paths} paths per object in {:.1} s; object means, channels summed, \
+         relative to the path tracer (its standard error):",
+        t.elapsed().as_secs_f64()
+    );
+    for o in &d.objects {
+        let Some(p) = traced.iter().find(|p| p.name == o.name) else {
+            continue;
+        };
+        let total: f64 = p.mean.iter().sum();
+        let rel = |v: &[f64; 3]| {
+            if total > 0.0 {
+                100.0 * (v.iter().sum::<f64>() / total - 1.0)
+            } else {
+                0.0
+            }
+        };
+        println!(
+            "  {:<14} ours {:+6.2} %  reference {:+6.2} %  (path tracer {:.4}, +-{:.2} %)",
+            o.name,
+            rel(&o.solution),
+            rel(&o.reference),
+            total / 3.0,
+            100.0 * p.relative_std_error
+        );
+    }
 }
 
 #[cfg(test)]

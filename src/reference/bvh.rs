@@ -251,12 +251,17 @@ impl Bvh {
     /// The nearest hit `(t, polygon)` with `t0 < t < t1`.
     #[cfg(test)]
     pub fn closest(&self, ray: &Ray, t0: f64, t1: f64) -> Option<(f64, u32)> {
+        self.closest_except(ray, t0, t1, u32::MAX)
+    }
+
+    /// The nearest hit `(t, polygon)` with `t0 < t < t1` on a polygon other than `skip`.
+    pub fn closest_except(&self, ray: &Ray, t0: f64, t1: f64, skip: u32) -> Option<(f64, u32)> {
         let best = std::cell::Cell::new(t1);
         let mut hit = None;
         self.walk(
             |n| ray.hits_box(n.lo, n.hi, t0, best.get()),
             |_, tris| {
-                for t in tris {
+                for t in tris.iter().filter(|t| t.polygon != skip) {
                     if let Some(h) = t.intersect(ray.origin, ray.dir, ray.len) {
                         if h > t0 && h < best.get() {
                             best.set(h);

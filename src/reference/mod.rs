@@ -52,6 +52,7 @@
 //! bench's settings the quadrature part dominates by far (docs/method.md, section 2.4).
 
 mod bvh;
+pub mod path;
 mod solve;
 #[cfg(test)]
 mod tests;

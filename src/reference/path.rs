@@ -1,0 +1,435 @@
+//! A Monte Carlo path tracer for every object's mean radiosity: an oracle independent of any
+//! discretisation. The patch reference assumes each shooter patch constant and values each
+//! receiver patch at a few points; this one samples points uniformly over an object's area
+//! and estimates the radiosity at each from the rendering equation of a diffuse scene,
+//!
+//! `B(x) = E(x) + rho(x) * integral over the hemisphere of B(y(w)) cos(w) / pi dw`,
+//!
+//! by next-event estimation (a point on an emitter, area-sampled, with a shadow ray) plus one
+//! cosine-weighted bounce whose hit carries on the path (its own emission left out, which the
+//! next-event sample already counts), with Russian roulette on the path's reflectance. Faces
+//! are one-sided as everywhere in miprad: a path that hits a polygon's back ends there (its
+//! back is black), and an emitter lights only its front. The estimate is unbiased; its
+//! standard error comes from the samples' own spread.
+//!
+//! It shares with the rest of the crate only scene loading and the reference's BVH.
+
+use super::bvh::{Bvh, Ray};
+use crate::scene::{Rgb, Scene};
+use glam::DVec3;
+use std::f64::consts::PI;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Samples per job: each job has its own random stream, so results do not depend on the
+/// thread count.
+const CHUNK: u64 = 4096;
+
+/// Paths whose reflectance product falls below this continue by Russian roulette.
+const ROULETTE_FROM: usize = 2;
+
+/// How the path tracer samples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathSettings {
+    /// Points sampled on each object (each starts one path).
+    pub paths_per_object: u64,
+    pub seed: u64,
+    pub threads: usize,
+}
+
+/// One object's mean radiosity and the standard error of that mean.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathMean {
+    pub name: String,
+    pub area: f64,
+    pub mean: Rgb,
+    /// Standard error of the mean of the channel sum, over that sum: the relative error of
+    /// [`PathMean::mean`]'s total, as `ObjectMeans::relative` compares totals.
+    pub relative_std_error: f64,
+}
+
+/// A triangle of a polygon, for area sampling.
+#[derive(Clone, Copy)]
+struct Tri {
+    a: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+    polygon: u32,
+}
+
+impl Tri {
+    fn point(&self, u: f64, v: f64) -> DVec3 {
+        // Uniform on the triangle (the square-root map).
+        let su = u.sqrt();
+        self.a + self.e1 * (su * (1.0 - v)) + self.e2 * (su * v)
+    }
+}
+
+/// Area-proportional sampling over a set of triangles.
+struct Sampler {
+    tris: Vec<Tri>,
+    /// Cumulative weights, the last one the total.
+    cumulative: Vec<f64>,
+}
+
+impl Sampler {
+    fn new(scene: &Scene, keep: impl Fn(usize) -> f64) -> Sampler {
+        let (mut tris, mut cumulative, mut total) = (Vec::new(), Vec::new(), 0.0);
+        for (p, poly) in scene.polygons.iter().enumerate() {
+            let weight = keep(p);
+            if weight <= 0.0 {
+                continue;
+            }
+            let c = &poly.corners;
+            let parts: &[[usize; 3]] = if poly.sides == 4 {
+                &[[0, 1, 2], [0, 2, 3]]
+            } else {
+                &[[0, 1, 2]]
+            };
+            for &[i, j, k] in parts {
+                let (e1, e2) = (c[j] - c[i], c[k] - c[i]);
+                let area = 0.5 * e1.cross(e2).length();
+                if area <= 0.0 {
+                    continue;
+                }
+                total += weight * area;
+                tris.push(Tri {
+                    a: c[i],
+                    e1,
+                    e2,
+                    polygon: p as u32,
+                });
+                cumulative.push(total);
+            }
+        }
+        Sampler { tris, cumulative }
+    }
+
+    fn total(&self) -> f64 {
+        self.cumulative.last().copied().unwrap_or(0.0)
+    }
+
+    /// A point and its polygon, with probability proportional to weight times area.
+    fn sample(&self, rng: &mut Rng) -> (DVec3, usize) {
+        let t = rng.unit() * self.total();
+        let i = self.cumulative.partition_point(|&c| c <= t).min(self.tris.len() - 1);
+        let tri = &self.tris[i];
+        (tri.point(rng.unit(), rng.unit()), tri.polygon as usize)
+    }
+}
+
+/// splitmix64, one stream per job.
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64, object: u64, chunk: u64) -> Rng {
+        let mut r = Rng(seed);
+        for v in [object, chunk] {
+            r.0 = r.next() ^ v;
+        }
+        r.0 = r.next();
+        r
+    }
+
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// A cosine-distributed direction about the unit normal `n`.
+fn cosine_direction(n: DVec3, rng: &mut Rng) -> DVec3 {
+    let (u, v) = (rng.unit(), rng.unit());
+    let r = u.sqrt();
+    let phi = 2.0 * PI * v;
+    let (t, b) = n.any_orthonormal_pair();
+    (t * (r * phi.cos()) + b * (r * phi.sin()) + n * (1.0 - u).max(0.0).sqrt()).normalize()
+}
+
+struct Tracer<'a> {
+    scene: &'a Scene,
+    bvh: Bvh,
+    emitters: Sampler,
+    /// Offset of a ray's origin off its surface, and the margin kept short of a shadow ray's end.
+    eps: f64,
+}
+
+impl Tracer<'_> {
+    /// `integral B(y) cos / pi dw` over the hemisphere of `x` on polygon `p`, with the
+    /// emission of the first hit left out (next-event estimation counts it), one sample.
+    fn direct(&self, x: DVec3, p: usize, rng: &mut Rng) -> Rgb {
+        if self.emitters.tris.is_empty() {
+            return [0.0; 3];
+        }
+        let n = self.scene.polygons[p].normal;
+        let (y, q) = self.emitters.sample(rng);
+        if q == p {
+            return [0.0; 3];
+        }
+        let emitter = &self.scene.polygons[q];
+        let d = y - x;
+        let r2 = d.length_squared();
+        if r2 <= 0.0 {
+            return [0.0; 3];
+        }
+        let r = r2.sqrt();
+        let (cx, cy) = (n.dot(d) / r, -emitter.normal.dot(d) / r);
+        if cx <= 0.0 || cy <= 0.0 {
+            return [0.0; 3];
+        }
+        let origin = x + n * self.eps;
+        let ray = Ray::new(origin, y - origin);
+        if self.bvh.occluded(&ray, 0.0, 1.0 - self.eps / r, [p as u32, q as u32]) {
+            return [0.0; 3];
+        }
+        // pdf(y) = weight_q / total, weight_q = sum(E_q) per unit area.
+        let weight: f64 = emitter.emission.iter().sum();
+        let g = cx * cy / (PI * r2) * self.emitters.total() / weight;
+        emitter.emission.map(|e| e * g)
+    }
+
+    /// One path's estimate of `B(x)` at `x` on polygon `p`.
+    fn radiosity(&self, x: DVec3, p: usize, rng: &mut Rng) -> Rgb {
+        let poly = &self.scene.polygons[p];
+        let mut b = poly.emission;
+        let mut through = poly.reflectance;
+        let (mut x, mut p) = (x, p);
+        for bounce in 0.. {
+            if through.iter().all(|&t| t <= 0.0) {
+                break;
+            }
+            let direct = self.direct(x, p, rng);
+            for k in 0..3 {
+                b[k] += through[k] * direct[k];
+            }
+            let n = self.scene.polygons[p].normal;
+            let w = cosine_direction(n, rng);
+            let ray = Ray::new(x + n * self.eps, w);
+            let Some((t, q)) = self.bvh.closest_except(&ray, 0.0, f64::INFINITY, p as u32) else {
+                break;
+            };
+            let hit = &self.scene.polygons[q as usize];
+            if hit.normal.dot(w) >= 0.0 {
+                break; // its back: black
+            }
+            for k in 0..3 {
+                through[k] *= hit.reflectance[k];
+            }
+            if bounce + 1 >= ROULETTE_FROM {
+                let keep = through.iter().cloned().fold(0.0, f64::max).min(0.95);
+                if rng.unit() >= keep {
+                    break;
+                }
+                through = through.map(|t| t / keep);
+            }
+            x = ray.origin + w * t;
+            p = q as usize;
+        }
+        b
+    }
+}
+
+/// Every object's mean radiosity (objects of no area left out), in the scene's order.
+pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
+    let (lo, hi) = scene.bounds();
+    let tracer = Tracer {
+        scene,
+        bvh: Bvh::new(&scene.polygons),
+        emitters: Sampler::new(scene, |p| scene.polygons[p].emission.iter().sum()),
+        eps: 1e-9 * (hi - lo).length().max(1e-300),
+    };
+    let objects: Vec<(usize, Sampler)> = (0..scene.objects.len().max(
+        scene.polygons.iter().map(|p| p.object + 1).max().unwrap_or(0),
+    ))
+        .map(|o| (o, Sampler::new(scene, |p| (scene.polygons[p].object == o) as u8 as f64)))
+        .filter(|(_, sampler)| sampler.total() > 0.0)
+        .collect();
+    let chunks = s.paths_per_object.div_ceil(CHUNK);
+    let jobs = objects.len() * chunks as usize;
+    // Per object: sums of B per channel, of the channel sum, and of its square.
+    let sums = Mutex::new(vec![([0.0f64; 3], 0.0f64, 0.0f64); objects.len()]);
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..s.threads.max(1) {
+            scope.spawn(|| loop {
+                let job = next.fetch_add(1, Ordering::Relaxed);
+                if job >= jobs {
+                    break;
+                }
+                let (i, chunk) = (job / chunks as usize, (job % chunks as usize) as u64);
+                let (o, sampler) = &objects[i];
+                let mut rng = Rng::new(s.seed, *o as u64, chunk);
+                let count = CHUNK.min(s.paths_per_object - chunk * CHUNK);
+                let mut acc = ([0.0; 3], 0.0, 0.0);
+                for _ in 0..count {
+                    let (x, p) = sampler.sample(&mut rng);
+                    let b = tracer.radiosity(x, p, &mut rng);
+                    let total: f64 = b.iter().sum();
+                    for k in 0..3 {
+                        acc.0[k] += b[k];
+                    }
+                    acc.1 += total;
+                    acc.2 += total * total;
+                }
+                let mut sums = sums.lock().unwrap_or_else(|e| e.into_inner());
+                let entry = &mut sums[i];
+                for k in 0..3 {
+                    entry.0[k] += acc.0[k];
+                }
+                entry.1 += acc.1;
+                entry.2 += acc.2;
+            });
+        }
+    });
+    let sums = sums.into_inner().unwrap_or_else(|e| e.into_inner());
+    let n = s.paths_per_object as f64;
+    objects
+        .iter()
+        .zip(sums)
+        .map(|((o, sampler), (channels, total, squares))| {
+            let mean = total / n;
+            let variance = (squares / n - mean * mean).max(0.0) * n / (n - 1.0).max(1.0);
+            PathMean {
+                name: scene
+                    .objects
+                    .get(*o)
+                    .cloned()
+                    .unwrap_or_else(|| format!("object {o}")),
+                area: sampler.total(),
+                mean: channels.map(|c| c / n),
+                relative_std_error: if mean > 0.0 {
+                    (variance / n).sqrt() / mean
+                } else {
+                    0.0
+                },
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Polygon;
+
+    fn settings(paths: u64) -> PathSettings {
+        PathSettings {
+            paths_per_object: paths,
+            seed: 7,
+            threads: 2,
+        }
+    }
+
+    fn quad(c: [[f64; 3]; 4], rho: f64, e: f64, object: usize) -> Polygon {
+        let c = c.map(DVec3::from);
+        Polygon::new(&c, [rho; 3], [e; 3], object)
+    }
+
+    /// Two unit squares facing each other at distance 1: the lower emits 1 and reflects
+    /// nothing, the upper reflects 1 and emits nothing. The upper's mean radiosity is the
+    /// square-to-square form factor, 0.199825 (the closed form of parallel equal squares).
+    #[test]
+    fn parallel_squares_receive_the_closed_form_factor() {
+        let lower = quad(
+            [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+            0.0,
+            1.0,
+            0,
+        );
+        let upper = quad(
+            [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+            1.0,
+            0.0,
+            1,
+        );
+        let scene = Scene::from_polygons(
+            "squares",
+            vec![lower, upper],
+            vec!["lower".into(), "upper".into()],
+        );
+        let means = object_means(&scene, &settings(200_000));
+        let upper = &means[1];
+        // F = (2/(pi w^2)) [ ln(x^2 / (1 + 2 w^2))^(1/2)... ] for w = 1: 0.1998243.
+        let exact = 0.199_824_3;
+        let got = upper.mean[0];
+        assert!(
+            (got - exact).abs() < 4.0 * upper.relative_std_error * got,
+            "{got} against {exact} (std error {})",
+            upper.relative_std_error
+        );
+        assert!(upper.relative_std_error < 3e-3, "{}", upper.relative_std_error);
+        assert_eq!(means[0].mean, [1.0; 3]);
+    }
+
+    /// A closed unit cube, inward faces, every face emitting 1 and reflecting rho: the
+    /// radiosity is `1 / (1 - rho)` everywhere.
+    #[test]
+    fn closed_cube_is_the_geometric_series() {
+        let rho = 0.8;
+        let p = |x: [f64; 3]| x;
+        let faces = [
+            [p([0., 0., 0.]), p([0., 1., 0.]), p([1., 1., 0.]), p([1., 0., 0.])],
+            [p([0., 0., 1.]), p([1., 0., 1.]), p([1., 1., 1.]), p([0., 1., 1.])],
+            [p([0., 0., 0.]), p([1., 0., 0.]), p([1., 0., 1.]), p([0., 0., 1.])],
+            [p([0., 1., 0.]), p([0., 1., 1.]), p([1., 1., 1.]), p([1., 1., 0.])],
+            [p([0., 0., 0.]), p([0., 0., 1.]), p([0., 1., 1.]), p([0., 1., 0.])],
+            [p([1., 0., 0.]), p([1., 1., 0.]), p([1., 1., 1.]), p([1., 0., 1.])],
+        ];
+        // Each face turned to look in.
+        let polygons: Vec<Polygon> = faces
+            .iter()
+            .map(|&c| {
+                let poly = quad(c, rho, 1.0, 0);
+                let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
+                if poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0 {
+                    poly
+                } else {
+                    quad([c[3], c[2], c[1], c[0]], rho, 1.0, 0)
+                }
+            })
+            .collect();
+        for poly in &polygons {
+            let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
+            assert!(poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0, "a face looks out");
+        }
+        let scene = Scene::from_polygons("cube", polygons, vec!["cube".into()]);
+        let means = object_means(&scene, &settings(200_000));
+        let exact = 1.0 / (1.0 - rho);
+        let got = means[0].mean[0];
+        let se = means[0].relative_std_error;
+        assert!((got - exact).abs() < 4.0 * se * exact, "{got} against {exact} ({se})");
+        assert!(se < 1e-2, "{se}");
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let lower = quad(
+            [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+            0.5,
+            1.0,
+            0,
+        );
+        let upper = quad(
+            [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+            0.7,
+            0.0,
+            1,
+        );
+        let scene = Scene::from_polygons("s", vec![lower, upper], vec!["a".into(), "b".into()]);
+        let one = object_means(&scene, &PathSettings { threads: 1, ..settings(10_000) });
+        let three = object_means(&scene, &PathSettings { threads: 3, ..settings(10_000) });
+        // Chunks sum in a thread-dependent order: equal to rounding.
+        for (a, b) in one.iter().zip(&three) {
+            for k in 0..3 {
+                assert!((a.mean[k] - b.mean[k]).abs() <= 1e-12 * a.mean[k].abs().max(1.0));
+            }
+        }
+    }
+}
