@@ -129,6 +129,13 @@ pub(crate) struct ReferenceArgs {
     #[arg(long, value_name = "N", requires = "difference",
           value_parser = clap::value_parser!(u64).range(2..))]
     pub path_trace: Option<u64>,
+    /// Path-trace the reference instead of the patch solve: every patch valued by the mean of
+    /// N Monte Carlo paths from points uniform over it. No discretisation error; its own error
+    /// estimate is its noise, which the printed differences also hold (taken out in quadrature
+    /// where printed so).
+    #[arg(long, value_name = "N", requires = "uses_reference",
+          value_parser = clap::value_parser!(u32).range(2..))]
+    pub reference_paths: Option<u32>,
     /// Where the reference is cached (default: the output image's directory).
     #[arg(long, value_name = "DIR", requires = "uses_reference")]
     pub cache: Option<PathBuf>,
@@ -146,6 +153,9 @@ impl ReferenceArgs {
         }
         if let Some(k) = self.reference_points {
             s.receiver_points = k;
+        }
+        if let Some(n) = self.reference_paths {
+            s.paths = n;
         }
         s
     }
@@ -165,11 +175,15 @@ impl ReferenceArgs {
         let cached = file.exists();
         let t = std::time::Instant::now();
         let r = reference::solve_cached(scene, &s, &dir)?;
+        let method = if s.paths > 0 {
+            format!("path-traced, {} paths per patch", s.paths)
+        } else {
+            format!("{} rays per occludable pair", r.stats.rays_per_pair)
+        };
         println!(
-            "reference: level {} ({} patches), {} rays per occludable pair, own error estimate {:.2} % RMS; {} in {:.1} s ({})",
+            "reference: level {} ({} patches), {method}, own error estimate {:.2} % RMS; {} in {:.1} s ({})",
             r.level,
             r.stats.patches,
-            r.stats.rays_per_pair,
             100.0 * r.error_estimate,
             if cached { "loaded" } else { "computed" },
             t.elapsed().as_secs_f64(),
@@ -536,6 +550,15 @@ fn write_difference(
         100.0 * d.brighter_fraction,
         100.0 * d.darker_fraction
     );
+    if reference.settings.paths > 0 {
+        let noise = reference.own_error.lit.total;
+        println!(
+            "the path-traced reference's noise ({:.2} % RMS over lit patches) taken out in \
+             quadrature: RMS relative difference over lit patches {:.2} %",
+            100.0 * noise,
+            100.0 * (d.lit.rms_rel_error.powi(2) - noise * noise).max(0.0).sqrt()
+        );
+    }
     let means: Vec<String> = d
         .objects
         .iter()

@@ -93,6 +93,11 @@ pub struct ReferenceSettings {
     /// (at least one per set), so the cost stays near twice that of the centre alone.
     #[serde(default = "one")]
     pub receiver_points: u32,
+    /// Path-traced reference: 0 for the patch solve above; `N > 0` values every patch by
+    /// the mean of `N` Monte Carlo paths from points uniform over it instead ([`path`]), with
+    /// no discretisation error (`rays`, `tolerance` and `receiver_points` do not apply).
+    #[serde(default)]
+    pub paths: u32,
     /// Worker threads for the form factors; 0 = all cores. Not part of the cache key: the
     /// result does not depend on it.
     pub threads: usize,
@@ -110,6 +115,7 @@ impl Default for ReferenceSettings {
             tolerance: 1e-6,
             seed: 1,
             receiver_points: 1,
+            paths: 0,
             threads: 0,
         }
     }
@@ -367,6 +373,9 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
     } else {
         s.threads
     };
+    if s.paths > 0 {
+        return Ok(path::patch_reference(scene, s, threads));
+    }
     let t0 = Instant::now();
     let patches = solve::patches(scene, s.level);
     let bvh = bvh::Bvh::new(&scene.polygons);
@@ -635,6 +644,10 @@ pub fn cache_key(scene: &Scene, s: &ReferenceSettings) -> u64 {
     if s.receiver_points != 1 {
         h.u64(u64::from(s.receiver_points));
     }
+    if s.paths != 0 {
+        h.bytes(b"paths");
+        h.u64(u64::from(s.paths));
+    }
     h.u64(scene.polygons.len() as u64);
     for p in &scene.polygons {
         for c in &p.corners {
@@ -708,6 +721,7 @@ fn load(path: &Path, key: &str, scene: &Scene, s: &ReferenceSettings) -> Option<
         && r.level == s.level
         && r.settings.rays == s.rays
         && r.settings.seed == s.seed
+        && r.settings.paths == s.paths
         && r.settings.tolerance.to_bits() == s.tolerance.to_bits()
         && r.radiosity.len() == scene.polygons.len()
         && r.radiosity

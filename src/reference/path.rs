@@ -15,6 +15,11 @@
 //! It shares with the rest of the crate only scene loading and the reference's BVH.
 
 use super::bvh::{Bvh, Ray};
+use super::{
+    ErrorParts, OwnError, Reference, ReferenceSettings, ReferenceStats, FLOOR_FRACTION,
+    LIT_FRACTION,
+};
+use crate::radiosity::node::NodeId;
 use crate::scene::{Rgb, Scene};
 use glam::DVec3;
 use std::f64::consts::PI;
@@ -161,7 +166,16 @@ struct Tracer<'a> {
     eps: f64,
 }
 
-impl Tracer<'_> {
+impl<'a> Tracer<'a> {
+    fn new(scene: &'a Scene) -> Tracer<'a> {
+        Tracer {
+            scene,
+            bvh: Bvh::new(&scene.polygons),
+            emitters: Sampler::new(scene, |p| scene.polygons[p].emission.iter().sum()),
+            eps: super::solve::surface_epsilon(scene),
+        }
+    }
+
     /// `integral B(y) cos / pi dw` over the hemisphere of `x` on polygon `p`, with the
     /// emission of the first hit left out (next-event estimation counts it), one sample.
     fn direct(&self, x: DVec3, p: usize, rng: &mut Rng) -> Rgb {
@@ -238,13 +252,7 @@ impl Tracer<'_> {
 
 /// Every object's mean radiosity (objects of no area left out), in the scene's order.
 pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
-    let (lo, hi) = scene.bounds();
-    let tracer = Tracer {
-        scene,
-        bvh: Bvh::new(&scene.polygons),
-        emitters: Sampler::new(scene, |p| scene.polygons[p].emission.iter().sum()),
-        eps: 1e-9 * (hi - lo).length().max(1e-300),
-    };
+    let tracer = Tracer::new(scene);
     let objects: Vec<(usize, Sampler)> = (0..scene.objects.len().max(
         scene.polygons.iter().map(|p| p.object + 1).max().unwrap_or(0),
     ))
@@ -312,6 +320,124 @@ pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
             }
         })
         .collect()
+}
+
+/// A reference computed by path tracing: every patch of `s.level` valued by the mean of
+/// `s.paths` paths from points uniform over its area. Each estimate is unbiased: the only
+/// error is Monte Carlo noise, and the own error estimate ([`ErrorParts::visibility`], with
+/// no quadrature part) is the area-weighted RMS of the per-patch standard errors, relative as
+/// [`super::compare`] measures.
+pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> Reference {
+    let t0 = std::time::Instant::now();
+    let tracer = Tracer::new(scene);
+    let per_polygon = 1usize << (2 * s.level);
+    let jobs = scene.polygons.len() * per_polygon;
+    let n = u64::from(s.paths.max(2));
+    // Per patch: mean per channel and standard error of the mean per channel.
+    let results = Mutex::new(vec![([0.0f64; 3], [0.0f64; 3]); jobs]);
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let job = next.fetch_add(1, Ordering::Relaxed);
+                if job >= jobs {
+                    break;
+                }
+                let (p, pos) = (job / per_polygon, (job % per_polygon) as u32);
+                let poly = &scene.polygons[p];
+                let c = NodeId::from_position(s.level, pos).corners(poly);
+                let (t1, t2) = (
+                    0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length(),
+                    0.5 * (c[2] - c[0]).cross(c[3] - c[0]).length(),
+                );
+                let mut rng = Rng::new(s.seed, p as u64, u64::from(pos) | 1 << 40);
+                let (mut sum, mut sq) = ([0.0f64; 3], [0.0f64; 3]);
+                for _ in 0..n {
+                    let pick = rng.unit() * (t1 + t2);
+                    let tri = if pick < t1 || t2 <= 0.0 {
+                        Tri { a: c[0], e1: c[1] - c[0], e2: c[2] - c[0], polygon: p as u32 }
+                    } else {
+                        Tri { a: c[0], e1: c[2] - c[0], e2: c[3] - c[0], polygon: p as u32 }
+                    };
+                    let x = tri.point(rng.unit(), rng.unit());
+                    let b = tracer.radiosity(x, p, &mut rng);
+                    for k in 0..3 {
+                        sum[k] += b[k];
+                        sq[k] += b[k] * b[k];
+                    }
+                }
+                let nf = n as f64;
+                let mean = sum.map(|v| v / nf);
+                let mut se = [0.0; 3];
+                for k in 0..3 {
+                    let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0) * nf / (nf - 1.0);
+                    se[k] = (var / nf).sqrt();
+                }
+                results.lock().unwrap_or_else(|e| e.into_inner())[job] = (mean, se);
+            });
+        }
+    });
+    let results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    let trace_time_s = t0.elapsed().as_secs_f64();
+
+    // The own error: per patch the channel-averaged relative standard error, floored as
+    // `compare` floors; over all patches and the lit ones.
+    let area = |j: usize| {
+        NodeId::from_position(s.level, (j % per_polygon) as u32)
+            .area(&scene.polygons[j / per_polygon])
+    };
+    let mean3 = |b: &Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let total_area: f64 = (0..jobs).map(area).sum();
+    let weighted: f64 = (0..jobs).map(|j| area(j) * mean3(&results[j].0)).sum();
+    let (floor, threshold) = if total_area > 0.0 && weighted > 0.0 {
+        (
+            FLOOR_FRACTION * weighted / total_area,
+            LIT_FRACTION * weighted / total_area,
+        )
+    } else {
+        (f64::MIN_POSITIVE, 0.0)
+    };
+    let mut sums = [[0.0f64; 2]; 2];
+    for (j, (mean, se)) in results.iter().enumerate() {
+        let e = (0..3).map(|k| se[k] / mean[k].max(floor)).sum::<f64>() / 3.0;
+        let a = area(j);
+        for (which, acc) in sums.iter_mut().enumerate() {
+            if which == 1 && mean3(mean) < threshold {
+                continue;
+            }
+            acc[0] += a;
+            acc[1] += a * e * e;
+        }
+    }
+    let parts = |[a, e2]: [f64; 2]| {
+        let visibility = if a > 0.0 { (e2 / a).sqrt() } else { 0.0 };
+        ErrorParts {
+            visibility,
+            quadrature: 0.0,
+            total: visibility,
+        }
+    };
+    let own_error = OwnError {
+        all: parts(sums[0]),
+        lit: parts(sums[1]),
+    };
+    Reference {
+        level: s.level,
+        radiosity: results
+            .chunks(per_polygon)
+            .map(|c| c.iter().map(|(m, _)| *m).collect())
+            .collect(),
+        error_estimate: own_error.all.total,
+        own_error,
+        settings: s.clone(),
+        stats: ReferenceStats {
+            patches: jobs,
+            rays_cast: n * jobs as u64,
+            form_factor_time_s: trace_time_s,
+            threads,
+            ..ReferenceStats::default()
+        },
+    }
 }
 
 #[cfg(test)]
