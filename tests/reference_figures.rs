@@ -40,6 +40,8 @@ fn reference_own_error_on_the_shipped_scenes() {
         if let Some(v) = get("RECEIVER_POINTS") {
             set.receiver_points = v;
         }
+        // The patch solve's own estimate is what this measures (PATHS=N: a path-traced one).
+        set.paths = get("PATHS").unwrap_or(0);
         let r = reference::solve(&s, &set).unwrap();
         let (all, lit) = (r.own_error.all, r.own_error.lit);
         println!(

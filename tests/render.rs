@@ -566,7 +566,7 @@ fn inside_camera() -> String {
     "0.5,0.6,0.4, 2,2,1.5, 0,0,1, 100".to_string()
 }
 
-// A closed box of uniform reflectance 0.5 and emission 1: the reference's radiosity is
+// A closed box of uniform reflectance 0.5 and emission 1: the patch-solve reference's radiosity is
 // E / (1 - rho) = 2 everywhere (its point factors from inside sum to 1 to 1e-15, its solve
 // stops at residual 1e-6), so the linear EXR of `render --reference` is 2 / pi in every pixel
 // and channel. A second run loads the cache the first wrote.
@@ -582,6 +582,7 @@ fn reference_render_of_a_closed_box_is_its_closed_form_radiance() {
             .arg(&obj)
             .arg("--reference")
             .args(["--reference-level", "2", "--reference-rays", "8"])
+            .args(["--reference-paths", "0"])
             .arg("--cache")
             .arg(&cache)
             .arg("-o")

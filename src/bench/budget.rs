@@ -148,21 +148,33 @@ pub fn observed_order(e_coarse: f64, e_fine: f64) -> f64 {
 
 /// The budget as a Markdown table, knob by knob from coarse to fine with the default row in
 /// each, and the observed order of the lit error for each step towards finer.
+/// `reference_error` is the reference's own error estimate over the lit patches: a path-traced
+/// reference's noise, which adds to every row's lit RMS in quadrature; the column "lit, less
+/// noise" takes it out again, and the order is of that column.
 pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
     let mut out = String::new();
+    let less_noise = |rms: f64| {
+        (rms * rms - reference_error * reference_error)
+            .max(0.0)
+            .sqrt()
+    };
     let default = rows.iter().find(|r| r.knob == "default");
     let _ = writeln!(
         out,
-        "| knob | value | shots | time s | RMS lit | max lit | RMS all | order (lit) |"
+        "| knob | value | shots | time s | RMS lit | lit, less noise | max lit | RMS all | order (lit) |"
     );
-    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        out,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     if let Some(d) = default {
         let _ = writeln!(
             out,
-            "| defaults | - | {} | {:.1} | {:.2} % | {:.0} % | {:.2} % | - |",
+            "| defaults | - | {} | {:.1} | {:.2} % | {:.2} % | {:.0} % | {:.2} % | - |",
             d.shots,
             d.time_s,
             100.0 * d.rms_lit,
+            100.0 * less_noise(d.rms_lit),
             100.0 * d.max_lit,
             100.0 * d.rms_all
         );
@@ -181,7 +193,7 @@ pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
         chain.sort_by_key(|r| r.step);
         for (i, r) in chain.iter().enumerate() {
             let order = if i > 0 {
-                let o = observed_order(chain[i - 1].rms_lit, r.rms_lit);
+                let o = observed_order(less_noise(chain[i - 1].rms_lit), less_noise(r.rms_lit));
                 if o.is_finite() {
                     format!("{o:.2}")
                 } else {
@@ -197,10 +209,11 @@ pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {name} | {value} | {} | {:.1} | {:.2} % | {:.0} % | {:.2} % | {order} |",
+                "| {name} | {value} | {} | {:.1} | {:.2} % | {:.2} % | {:.0} % | {:.2} % | {order} |",
                 r.shots,
                 r.time_s,
                 100.0 * r.rms_lit,
+                100.0 * less_noise(r.rms_lit),
                 100.0 * r.max_lit,
                 100.0 * r.rms_all
             );
@@ -208,8 +221,8 @@ pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
     }
     let _ = writeln!(
         out,
-        "\nThe reference's own error estimate: {:.2} % RMS (below it no row can be told from \
-         the truth).",
+        "\nThe reference's own error estimate over the lit patches: {:.2} % RMS (for a \
+         path-traced reference its noise, which \"lit, less noise\" takes out in quadrature).",
         100.0 * reference_error
     );
     out
@@ -257,5 +270,9 @@ mod tests {
         assert!(lines[2].contains("5.00 %") && lines[2].ends_with("| 1.00 |"));
         assert!(lines[3].contains("2.50 %") && lines[3].ends_with("| 1.00 |"));
         assert!(t.contains("0.30 % RMS"));
+        // 10 % measured over a noise of 0.3 %: sqrt(0.1^2 - 0.003^2) = 9.9955 %.
+        assert!(lines[1].contains("| 10.00 % | 10.00 % |"), "{}", lines[1]);
+        let noisy = budget_table(&[row("default", 0, 0.05)], 0.03);
+        assert!(noisy.contains("| 5.00 % | 4.00 % |"), "{noisy}");
     }
 }

@@ -52,7 +52,8 @@ pub use budget::{budget, budget_table, observed_order, BudgetRow};
 pub use error::{lit_error, patch_errors, solution_error, LitError, PatchError, LIT_FRACTION};
 pub use plot::svg;
 pub use sweep::{
-    acos_name, measure, powers_of_two, run, BenchSettings, Config, REFERENCE_PATCH_BUDGET,
+    acos_name, measure, powers_of_two, run, BenchSettings, Config, QUICK_REFERENCE_PATHS,
+    REFERENCE_PATCH_BUDGET, REFERENCE_PATHS,
 };
 pub use tables::{
     comparisons, csv, markdown, pareto_front, pareto_table, reference_line, CSV_HEADER,

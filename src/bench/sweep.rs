@@ -18,6 +18,12 @@ use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// Paths per patch of the default (path-traced) reference: about 1.5 % RMS of noise per lit
+/// patch on the Cornell box, under a minute at level 4 there.
+pub const REFERENCE_PATHS: u32 = 16_384;
+/// The same for `--quick`.
+pub const QUICK_REFERENCE_PATHS: u32 = 4096;
+
 /// The default reference keeps at most this many patches (form factors cost `patches^2`).
 pub const REFERENCE_PATCH_BUDGET: usize = 4096;
 
@@ -141,6 +147,13 @@ impl BenchSettings {
             // level 5 whatever the patch budget allows (centre values left patches under the
             // Cornell blocks dark and made the room's level-1 floor half as bright as its mean).
             receiver_points: 1 << (5 - level.min(5)).min(3),
+            // Path-traced: the patch solve's error estimate leaves out its shooters'
+            // discretisation, measured at 5 % lit RMS on the Cornell box against this one.
+            paths: if quick {
+                QUICK_REFERENCE_PATHS
+            } else {
+                REFERENCE_PATHS
+            },
             ..ReferenceSettings::default()
         }
     }

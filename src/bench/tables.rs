@@ -100,6 +100,17 @@ fn ratio(a: f64, b: f64) -> String {
 pub fn reference_line(s: &BenchSummary) -> String {
     let r = &s.reference;
     let (all, lit) = (&r.own_error.all, &r.own_error.lit);
+    if r.settings.paths > 0 {
+        return format!(
+            "reference: {} ({} patches), {:.1} s; own error estimate (its Monte Carlo noise, RMS) \
+             over all patches {}, over lit patches {}",
+            r.settings.describe(),
+            r.stats.patches,
+            r.time_s,
+            pct(all.total),
+            pct(lit.total),
+        );
+    }
     format!(
         "reference: level {} ({} patches), {}x{} receiver points, {} rays per occludable pair, \
          residual {:.1e}, {:.1} s; own error estimate (RMS) over all patches {} (visibility {}, \

@@ -25,11 +25,15 @@ pub(crate) struct BenchArgs {
     /// 4, quick 3, within 4096 patches).
     #[arg(long)]
     pub reference_level: Option<u8>,
-    /// Reference visibility rays per patch pair, two independent sets of half each (default 256,
-    /// quick 128).
+    #[arg(long, value_name = "N", help = format!(
+        "The reference is path-traced with N paths per patch (no discretisation error; its own error estimate is its noise); 0: the patch solve instead [default: {}, quick {}]",
+        miprad::bench::REFERENCE_PATHS, miprad::bench::QUICK_REFERENCE_PATHS))]
+    pub reference_paths: Option<u32>,
+    /// With --reference-paths 0: reference visibility rays per patch pair, two independent sets
+    /// of half each (default 256, quick 128).
     #[arg(long)]
     pub reference_rays: Option<u32>,
-    /// Reference receiver points: each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners (default 2^(5 - level), at most 8).
+    /// With --reference-paths 0: reference receiver points, each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners (default 2^(5 - level), at most 8).
     #[arg(long, value_name = "K")]
     pub reference_points: Option<u32>,
     /// Where the reference is cached (default: the output directory).
@@ -77,6 +81,9 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     if let Some(k) = args.reference_points {
         settings.reference.receiver_points = k;
     }
+    if let Some(n) = args.reference_paths {
+        settings.reference.paths = n;
+    }
     if let Some(n) = args.max_shots {
         settings.checkpoints = bench::powers_of_two(n);
     }
@@ -88,11 +95,10 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         return budget(&gpu, &scene, &base, &settings);
     }
     eprintln!(
-        "{} configurations on {}; reference level {}, {} rays (computed once, then cached in {})",
+        "{} configurations on {}; reference {} (computed once, then cached in {})",
         settings.configs.len(),
         gpu.name,
-        settings.reference.level,
-        settings.reference.rays,
+        settings.reference.describe(),
         settings.cache_dir.display()
     );
 
@@ -147,10 +153,9 @@ fn budget(
     let path = settings.out_dir.join("budget.md");
     check_writable(&path)?;
     eprintln!(
-        "error budget on {}; reference level {}, {} rays (cached in {})",
+        "error budget on {}; reference {} (cached in {})",
         gpu.name,
-        settings.reference.level,
-        settings.reference.rays,
+        settings.reference.describe(),
         settings.cache_dir.display()
     );
     let reference =
@@ -167,10 +172,10 @@ fn budget(
         |done, total| eprintln!("budget: {done}/{total} solves"),
     )?;
     miprad::session::check_validation(gpu)?;
-    let table = bench::budget_table(&rows, reference.error_estimate);
+    let table = bench::budget_table(&rows, reference.own_error.lit.total);
     let text = format!(
-        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), against the reference (level {}, {} rays); RMS over the lit patches, largest lit patch, RMS over all patches; order: log2 of the lit error's fall per halving.\n\n{table}",
-        scene.name, settings.until, settings.reference.level, settings.reference.rays
+        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), against the reference ({}); RMS over the lit patches, the same less the reference's noise, largest lit patch, RMS over all patches; order: log2 of the lit error's fall (less noise) per halving.\n\n{table}",
+        scene.name, settings.until, settings.reference.describe()
     );
     print!("{table}");
     miprad::output::write_atomic(&path, text.as_bytes())?;

@@ -83,6 +83,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::Exposure => "--exposure",
         Setting::ReferenceLevel => "--reference-level",
         Setting::ReferenceRays => "--reference-rays",
+        Setting::ReferencePaths => "--reference-paths",
         Setting::BenchMaxShots => "--max-shots",
         Setting::DifferenceScale => "--difference-scale",
         Setting::MinPowerFraction

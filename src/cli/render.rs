@@ -116,10 +116,10 @@ pub(crate) struct ReferenceArgs {
         REFERENCE_PATCH_BUDGET))]
     pub reference_level: Option<u8>,
     #[arg(long, value_name = "N", requires = "uses_reference", help = format!(
-        "Reference visibility rays per patch pair, two independent sets of half each [default: {}, as the bench's]",
+        "With --reference-paths 0: reference visibility rays per patch pair, two independent sets of half each [default: {}, as the bench's]",
         BenchSettings::default_reference(&miprad::scene::Scene::from_polygons("", Vec::new(), Vec::new()), false).rays))]
     pub reference_rays: Option<u32>,
-    /// Reference receiver points: each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners [default: 2^(5 - level), at most 8, as the bench's].
+    /// With --reference-paths 0: reference receiver points, each patch valued over K x K sub-patch centres and (K+1) x (K+1) corners [default: 2^(5 - level), at most 8, as the bench's].
     #[arg(long, value_name = "K", requires = "uses_reference")]
     pub reference_points: Option<u32>,
     /// With --difference: also trace N paths per object (points uniform over its area) with a
@@ -129,12 +129,9 @@ pub(crate) struct ReferenceArgs {
     #[arg(long, value_name = "N", requires = "difference",
           value_parser = clap::value_parser!(u64).range(2..))]
     pub path_trace: Option<u64>,
-    /// Path-trace the reference instead of the patch solve: every patch valued by the mean of
-    /// N Monte Carlo paths from points uniform over it. No discretisation error; its own error
-    /// estimate is its noise, which the printed differences also hold (taken out in quadrature
-    /// where printed so).
-    #[arg(long, value_name = "N", requires = "uses_reference",
-          value_parser = clap::value_parser!(u32).range(2..))]
+    #[arg(long, value_name = "N", requires = "uses_reference", help = format!(
+        "The reference is path-traced: every patch the mean of N Monte Carlo paths from points uniform over it, with no discretisation error; its own error estimate is its noise, which the printed differences also hold (taken out in quadrature where printed so). 0: the patch solve instead (--reference-rays, --reference-points) [default: {}, as the bench's]",
+        miprad::bench::REFERENCE_PATHS))]
     pub reference_paths: Option<u32>,
     /// Where the reference is cached (default: the output image's directory).
     #[arg(long, value_name = "DIR", requires = "uses_reference")]
@@ -175,14 +172,9 @@ impl ReferenceArgs {
         let cached = file.exists();
         let t = std::time::Instant::now();
         let r = reference::solve_cached(scene, &s, &dir)?;
-        let method = if s.paths > 0 {
-            format!("path-traced, {} paths per patch", s.paths)
-        } else {
-            format!("{} rays per occludable pair", r.stats.rays_per_pair)
-        };
         println!(
-            "reference: level {} ({} patches), {method}, own error estimate {:.2} % RMS; {} in {:.1} s ({})",
-            r.level,
+            "reference: {} ({} patches), own error estimate {:.2} % RMS; {} in {:.1} s ({})",
+            s.describe(),
             r.stats.patches,
             100.0 * r.error_estimate,
             if cached { "loaded" } else { "computed" },
@@ -556,7 +548,10 @@ fn write_difference(
             "the path-traced reference's noise ({:.2} % RMS over lit patches) taken out in \
              quadrature: RMS relative difference over lit patches {:.2} %",
             100.0 * noise,
-            100.0 * (d.lit.rms_rel_error.powi(2) - noise * noise).max(0.0).sqrt()
+            100.0
+                * (d.lit.rms_rel_error.powi(2) - noise * noise)
+                    .max(0.0)
+                    .sqrt()
         );
     }
     let means: Vec<String> = d

@@ -122,6 +122,23 @@ impl Default for ReferenceSettings {
 }
 
 impl ReferenceSettings {
+    /// What the reference is, in a few words: its level and method.
+    pub fn describe(&self) -> String {
+        if self.paths > 0 {
+            format!(
+                "level {}, path-traced with {} paths per patch",
+                self.level, self.paths
+            )
+        } else {
+            format!(
+                "level {}, patch solve with {} rays and {k} x {k} receiver points",
+                self.level,
+                self.rays,
+                k = self.receiver_points.max(1)
+            )
+        }
+    }
+
     /// Side of each of the two jittered grids.
     pub fn grid(&self) -> u32 {
         ((f64::from(self.rays) / 2.0).sqrt().round() as u32).max(1)
@@ -593,6 +610,12 @@ fn validate(scene: &Scene, s: &ReferenceSettings) -> Result<()> {
                 scene.polygons.len(),
                 s.level
             ),
+        ));
+    }
+    if s.paths == 1 {
+        return Err(Error::setting(
+            Setting::ReferencePaths,
+            "1 path per patch gives no noise estimate: 0 (the patch solve) or at least 2",
         ));
     }
     if s.rays < 2 {

@@ -117,7 +117,10 @@ impl Sampler {
     /// A point and its polygon, with probability proportional to weight times area.
     fn sample(&self, rng: &mut Rng) -> (DVec3, usize) {
         let t = rng.unit() * self.total();
-        let i = self.cumulative.partition_point(|&c| c <= t).min(self.tris.len() - 1);
+        let i = self
+            .cumulative
+            .partition_point(|&c| c <= t)
+            .min(self.tris.len() - 1);
         let tri = &self.tris[i];
         (tri.point(rng.unit(), rng.unit()), tri.polygon as usize)
     }
@@ -200,7 +203,10 @@ impl<'a> Tracer<'a> {
         }
         let origin = x + n * self.eps;
         let ray = Ray::new(origin, y - origin);
-        if self.bvh.occluded(&ray, 0.0, 1.0 - self.eps / r, [p as u32, q as u32]) {
+        if self
+            .bvh
+            .occluded(&ray, 0.0, 1.0 - self.eps / r, [p as u32, q as u32])
+        {
             return [0.0; 3];
         }
         // pdf(y) = weight_q / total, weight_q = sum(E_q) per unit area.
@@ -254,9 +260,19 @@ impl<'a> Tracer<'a> {
 pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
     let tracer = Tracer::new(scene);
     let objects: Vec<(usize, Sampler)> = (0..scene.objects.len().max(
-        scene.polygons.iter().map(|p| p.object + 1).max().unwrap_or(0),
+        scene
+            .polygons
+            .iter()
+            .map(|p| p.object + 1)
+            .max()
+            .unwrap_or(0),
     ))
-        .map(|o| (o, Sampler::new(scene, |p| (scene.polygons[p].object == o) as u8 as f64)))
+        .map(|o| {
+            (
+                o,
+                Sampler::new(scene, |p| (scene.polygons[p].object == o) as u8 as f64),
+            )
+        })
         .filter(|(_, sampler)| sampler.total() > 0.0)
         .collect();
     let chunks = s.paths_per_object.div_ceil(CHUNK);
@@ -355,9 +371,19 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
                 for _ in 0..n {
                     let pick = rng.unit() * (t1 + t2);
                     let tri = if pick < t1 || t2 <= 0.0 {
-                        Tri { a: c[0], e1: c[1] - c[0], e2: c[2] - c[0], polygon: p as u32 }
+                        Tri {
+                            a: c[0],
+                            e1: c[1] - c[0],
+                            e2: c[2] - c[0],
+                            polygon: p as u32,
+                        }
                     } else {
-                        Tri { a: c[0], e1: c[2] - c[0], e2: c[3] - c[0], polygon: p as u32 }
+                        Tri {
+                            a: c[0],
+                            e1: c[2] - c[0],
+                            e2: c[3] - c[0],
+                            polygon: p as u32,
+                        }
                     };
                     let x = tri.point(rng.unit(), rng.unit());
                     let b = tracer.radiosity(x, p, &mut rng);
@@ -490,7 +516,11 @@ mod tests {
             "{got} against {exact} (std error {})",
             upper.relative_std_error
         );
-        assert!(upper.relative_std_error < 3e-3, "{}", upper.relative_std_error);
+        assert!(
+            upper.relative_std_error < 3e-3,
+            "{}",
+            upper.relative_std_error
+        );
         assert_eq!(means[0].mean, [1.0; 3]);
     }
 
@@ -501,12 +531,42 @@ mod tests {
         let rho = 0.8;
         let p = |x: [f64; 3]| x;
         let faces = [
-            [p([0., 0., 0.]), p([0., 1., 0.]), p([1., 1., 0.]), p([1., 0., 0.])],
-            [p([0., 0., 1.]), p([1., 0., 1.]), p([1., 1., 1.]), p([0., 1., 1.])],
-            [p([0., 0., 0.]), p([1., 0., 0.]), p([1., 0., 1.]), p([0., 0., 1.])],
-            [p([0., 1., 0.]), p([0., 1., 1.]), p([1., 1., 1.]), p([1., 1., 0.])],
-            [p([0., 0., 0.]), p([0., 0., 1.]), p([0., 1., 1.]), p([0., 1., 0.])],
-            [p([1., 0., 0.]), p([1., 1., 0.]), p([1., 1., 1.]), p([1., 0., 1.])],
+            [
+                p([0., 0., 0.]),
+                p([0., 1., 0.]),
+                p([1., 1., 0.]),
+                p([1., 0., 0.]),
+            ],
+            [
+                p([0., 0., 1.]),
+                p([1., 0., 1.]),
+                p([1., 1., 1.]),
+                p([0., 1., 1.]),
+            ],
+            [
+                p([0., 0., 0.]),
+                p([1., 0., 0.]),
+                p([1., 0., 1.]),
+                p([0., 0., 1.]),
+            ],
+            [
+                p([0., 1., 0.]),
+                p([0., 1., 1.]),
+                p([1., 1., 1.]),
+                p([1., 1., 0.]),
+            ],
+            [
+                p([0., 0., 0.]),
+                p([0., 0., 1.]),
+                p([0., 1., 1.]),
+                p([0., 1., 0.]),
+            ],
+            [
+                p([1., 0., 0.]),
+                p([1., 1., 0.]),
+                p([1., 1., 1.]),
+                p([1., 0., 1.]),
+            ],
         ];
         // Each face turned to look in.
         let polygons: Vec<Polygon> = faces
@@ -523,14 +583,20 @@ mod tests {
             .collect();
         for poly in &polygons {
             let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
-            assert!(poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0, "a face looks out");
+            assert!(
+                poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0,
+                "a face looks out"
+            );
         }
         let scene = Scene::from_polygons("cube", polygons, vec!["cube".into()]);
         let means = object_means(&scene, &settings(200_000));
         let exact = 1.0 / (1.0 - rho);
         let got = means[0].mean[0];
         let se = means[0].relative_std_error;
-        assert!((got - exact).abs() < 4.0 * se * exact, "{got} against {exact} ({se})");
+        assert!(
+            (got - exact).abs() < 4.0 * se * exact,
+            "{got} against {exact} ({se})"
+        );
         assert!(se < 1e-2, "{se}");
     }
 
@@ -549,8 +615,20 @@ mod tests {
             1,
         );
         let scene = Scene::from_polygons("s", vec![lower, upper], vec!["a".into(), "b".into()]);
-        let one = object_means(&scene, &PathSettings { threads: 1, ..settings(10_000) });
-        let three = object_means(&scene, &PathSettings { threads: 3, ..settings(10_000) });
+        let one = object_means(
+            &scene,
+            &PathSettings {
+                threads: 1,
+                ..settings(10_000)
+            },
+        );
+        let three = object_means(
+            &scene,
+            &PathSettings {
+                threads: 3,
+                ..settings(10_000)
+            },
+        );
         // Chunks sum in a thread-dependent order: equal to rounding.
         for (a, b) in one.iter().zip(&three) {
             for k in 0..3 {

@@ -817,3 +817,81 @@ fn lit_difference(s: &Scene, reference: &Reference, other: &Reference) -> (f64, 
     }
     ((sq / lit).sqrt(), worst)
 }
+
+fn path_traced(level: u8, paths: u32, seed: u64) -> ReferenceSettings {
+    ReferenceSettings {
+        paths,
+        seed,
+        ..settings(level, 2)
+    }
+}
+
+/// The path-traced reference's own error estimate (its noise) against its actual error on
+/// the parallel squares, where the patch solve is exact to 1e-5 (unoccluded pairs, analytic
+/// factors, 4 x 4 receiver points): the ratio is chi-distributed over 64 receiver patches
+/// (about 0.09 of spread), so 0.7 to 1.3 holds it at 3 sigma; an estimate that left out a
+/// factor of 2 (or a stream shared between patches) fails.
+#[test]
+fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
+    let s = scene(parallel(0.7));
+    let exact = solve(
+        &s,
+        &ReferenceSettings {
+            receiver_points: 4,
+            ..settings(3, 2)
+        },
+    )
+    .unwrap();
+    let traced = solve(&s, &path_traced(3, 2048, 5)).unwrap();
+    let (actual, _) = lit_difference(&s, &exact, &traced);
+    let estimate = traced.own_error.lit.total;
+    eprintln!("parallel squares: actual {actual:.3e}, estimate {estimate:.3e}");
+    assert!(estimate > 0.0 && estimate < 0.05, "{estimate}");
+    let ratio = actual / estimate;
+    assert!((0.7..=1.3).contains(&ratio), "actual / estimate {ratio}");
+}
+
+/// With occlusion (contact lines, shadows) there is no exact patch value, but two path-traced
+/// references of different seeds differ by their two noises in quadrature: the RMS of their
+/// difference over `sqrt(e_a^2 + e_b^2)` is near 1. Over 300-odd patches, 0.75 to 1.35: the
+/// relative measure divides by a noisy value, which lifts the difference of dim patches a
+/// little above the noises' sum (1.19 measured on the shadow edges, 0.95 on the blocks).
+#[test]
+fn path_traced_reference_noise_estimate_is_honest_under_occlusion() {
+    for (name, s) in [
+        ("blocks on floor", blocks_on_floor()),
+        ("shadow edges", shadow_edges()),
+    ] {
+        let a = solve(&s, &path_traced(2, 1024, 11)).unwrap();
+        let b = solve(&s, &path_traced(2, 1024, 12)).unwrap();
+        let (diff, _) = lit_difference(&s, &a, &b);
+        let expected = a.own_error.lit.total.hypot(b.own_error.lit.total);
+        eprintln!("{name}: difference {diff:.3e}, expected {expected:.3e}");
+        let ratio = diff / expected;
+        assert!((0.75..=1.35).contains(&ratio), "{name}: {ratio}");
+    }
+}
+
+/// Each patch has its own random stream: the thread count changes nothing, bit for bit.
+#[test]
+fn path_traced_reference_does_not_depend_on_the_thread_count() {
+    let s = blocks_on_floor();
+    let one = solve(
+        &s,
+        &ReferenceSettings {
+            threads: 1,
+            ..path_traced(1, 64, 3)
+        },
+    )
+    .unwrap();
+    let two = solve(
+        &s,
+        &ReferenceSettings {
+            threads: 2,
+            ..path_traced(1, 64, 3)
+        },
+    )
+    .unwrap();
+    assert_eq!(one.radiosity, two.radiosity);
+    assert_eq!(one.own_error, two.own_error);
+}
