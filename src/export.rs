@@ -511,6 +511,7 @@ mod tests {
             shooter_size: 0.0,
             min_power_fraction: 0.0,
             strong_fraction: 0.0,
+            near_fraction: 0.0,
             leave_out: false,
             max_aspect: 0.0,
         };

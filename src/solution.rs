@@ -33,7 +33,7 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 42 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -370,6 +370,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.f64(h.shooter_size);
     o.f64(h.min_power_fraction);
     o.f64(h.strong_fraction);
+    o.f64(h.near_fraction);
     o.flag(h.leave_out);
     o.f64(h.max_aspect);
     o.u8(variant_code(s.variant));
@@ -396,6 +397,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         shooter_size: r.f64()?,
         min_power_fraction: r.f64()?,
         strong_fraction: r.f64()?,
+        near_fraction: r.f64()?,
         leave_out: r.flag("leave-out")?,
         max_aspect: r.f64()?,
     };

@@ -261,7 +261,7 @@ mod tests {
             row("--shooter-size", -1, 0.20),
             row("--shooter-size", 2, 0.025),
         ];
-        let t = budget_table(&rows, 0.003);
+        let t = budget_table(&rows, 0.0);
         let lines: Vec<&str> = t.lines().filter(|l| l.starts_with("| --shooter")).collect();
         assert_eq!(lines.len(), 4);
         // coarse (20 %), default (10 %, order 1), finer (5 %, 1), finer (2.5 %, 1).
@@ -269,8 +269,7 @@ mod tests {
         assert!(lines[1].contains("(default)") && lines[1].ends_with("| 1.00 |"));
         assert!(lines[2].contains("5.00 %") && lines[2].ends_with("| 1.00 |"));
         assert!(lines[3].contains("2.50 %") && lines[3].ends_with("| 1.00 |"));
-        assert!(t.contains("0.30 % RMS"));
-        // 10 % measured over a noise of 0.3 %: sqrt(0.1^2 - 0.003^2) = 9.9955 %.
+        assert!(t.contains("0.00 % RMS"));
         assert!(lines[1].contains("| 10.00 % | 10.00 % |"), "{}", lines[1]);
         let noisy = budget_table(&[row("default", 0, 0.05)], 0.03);
         assert!(noisy.contains("| 5.00 % | 4.00 % |"), "{noisy}");

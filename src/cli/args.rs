@@ -103,6 +103,10 @@ pub(crate) struct SolveArgs {
         "Strong shooters finer: below --shooter-size, down to a quarter of it, while a node carries at least F of the scene's unshot power (0: off, the paper's shooters) [default: {}]",
         HierarchySettings::DEFAULT_STRONG_FRACTION))]
     pub strong_shooter: Option<f64>,
+    #[arg(long, value_name = "F", help = format!(
+        "Near shooters finer: below --shooter-size, down to half of it, past a node whose centre lies within F of its sizes of another polygon in front of it (contact lines, corners; 0: off, the paper's shooters) [default: {}]",
+        HierarchySettings::DEFAULT_NEAR_FRACTION))]
+    pub near_shooter: Option<f64>,
     #[arg(long, help = format!(
         "Cut quads longer than A times their width into near-square pieces (0: keep every polygon whole) [default: {}]",
         HierarchySettings::DEFAULT_MAX_ASPECT))]
@@ -209,6 +213,9 @@ impl SolveArgs {
         }
         if let Some(f) = self.strong_shooter {
             h.strong_fraction = f;
+        }
+        if let Some(f) = self.near_shooter {
+            h.near_fraction = f;
         }
         if let Some(a) = self.max_aspect {
             h.max_aspect = a;

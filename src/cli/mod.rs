@@ -78,6 +78,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::MaxAspect => "--max-aspect",
         Setting::ShooterSize => "--shooter-size",
         Setting::StrongFraction => "--strong-shooter",
+        Setting::NearFraction => "--near-shooter",
         Setting::Camera => "--camera",
         Setting::ImageSize => "--width/--height",
         Setting::Exposure => "--exposure",

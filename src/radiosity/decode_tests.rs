@@ -43,6 +43,7 @@ fn settings(patch_size: f64) -> HierarchySettings {
         shooter_size: 0.0,
         min_power_fraction: 1e-3,
         strong_fraction: 0.0,
+        near_fraction: 0.0,
         leave_out: true,
         max_aspect: 0.0,
     }

@@ -17,6 +17,7 @@
 
 use crate::error::try_vec;
 use crate::error::{Error, Result, Setting};
+use crate::radiosity::near::NearIndex;
 use crate::radiosity::node::{level_offset, tree_size, NodeId, MAX_LEVEL, MAX_POLYGONS};
 use crate::scene::{bilinear, Polygon, Rgb, Scene};
 use glam::DVec3;
@@ -44,6 +45,11 @@ pub struct HierarchySettings {
     /// shots (a scene's one bright light) carry most of the answer; a hall of many lights has
     /// no shot that strong and is shot as before. 0: off, the paper's shooters.
     pub strong_fraction: f64,
+    /// Near shooters are shot finer: the descent goes on below `shooter_size`, down to
+    /// [`HierarchySettings::NEAR_SHOOTER_DIVISOR`] of it, past a node whose centre lies within
+    /// this many of its sizes of another polygon in front of it ([`super::near`]): contact
+    /// lines, corners, furniture on a floor. 0: off, the paper's shooters.
+    pub near_fraction: f64,
     /// Leave out what cannot change the result: polygons that neither reflect nor emit keep
     /// only their root. `false` (`--no-leave-out`) gives them the depth their size asks for.
     pub leave_out: bool,
@@ -65,6 +71,7 @@ impl HierarchySettings {
             shooter_size: d / Self::SHOOTERS_PER_DIAGONAL,
             min_power_fraction: 1e-3,
             strong_fraction: Self::DEFAULT_STRONG_FRACTION,
+            near_fraction: Self::DEFAULT_NEAR_FRACTION,
             leave_out: true,
             max_aspect: Self::DEFAULT_MAX_ASPECT,
         }
@@ -75,6 +82,10 @@ impl HierarchySettings {
     pub const DEFAULT_STRONG_FRACTION: f64 = 1.0 / 16.0;
     /// How far below `shooter_size` a strong shooter may go: a quarter of it.
     pub const STRONG_SHOOTER_DIVISOR: f64 = 4.0;
+    /// Default [`HierarchySettings::near_fraction`].
+    pub const DEFAULT_NEAR_FRACTION: f64 = 1.0;
+    /// How far below `shooter_size` a near shooter may go.
+    pub const NEAR_SHOOTER_DIVISOR: f64 = 2.0;
 
     /// Default leaf size: the scene's diagonal over this.
     pub const PATCHES_PER_DIAGONAL: f64 = 128.0;
@@ -121,6 +132,12 @@ impl HierarchySettings {
             return Err(Error::setting(
                 Setting::StrongFraction,
                 format!("{} must be in [0, 1]", self.strong_fraction),
+            ));
+        }
+        if !(self.near_fraction >= 0.0 && self.near_fraction.is_finite()) {
+            return Err(Error::setting(
+                Setting::NearFraction,
+                format!("{} must be finite and >= 0", self.near_fraction),
             ));
         }
         if !(self.min_power_fraction >= 0.0 && self.min_power_fraction < 1.0) {
@@ -214,6 +231,8 @@ pub struct Hierarchy {
     stats: HierarchyStats,
     /// Seconds spent in push-pulls run by `choose_shooter`.
     push_pull_s: f64,
+    /// Which shooter nodes have receivers near ([`HierarchySettings::near_fraction`]).
+    near: NearIndex,
 }
 
 /// Weight of negative unshot power in the shooter choice (see `choose_shooter`).
@@ -347,6 +366,7 @@ impl Hierarchy {
             }
         }
         Ok(Hierarchy {
+            near: NearIndex::new(scene, s.near_fraction),
             settings: s.clone(),
             depth,
             offset,
@@ -675,6 +695,7 @@ impl Hierarchy {
         // of its power, and the scale of the scene must not decide which side they fall on.
         let strong = self.settings.strong_fraction * total * (1.0 - 1e-9);
         let finest = self.settings.shooter_size / HierarchySettings::STRONG_SHOOTER_DIVISOR;
+        let finest_near = self.settings.shooter_size / HierarchySettings::NEAR_SHOOTER_DIVISOR;
         let mut node = NodeId::ROOT;
         while node.level < self.depth[p] {
             let mut pick: Option<(NodeId, f64, f64)> = None;
@@ -688,7 +709,13 @@ impl Hierarchy {
             let Some((c, power, area)) = pick else { break };
             let size = area.sqrt();
             let small = size < self.settings.shooter_size
-                && !(strong > 0.0 && power >= strong && size >= finest);
+                && !(strong > 0.0 && power >= strong && size >= finest)
+                && !(size >= finest_near
+                    && self.near.node_is_near(
+                        p,
+                        node,
+                        self.area[self.global_index(p, node)].sqrt(),
+                    ));
             if power < threshold || small {
                 break;
             }
@@ -897,6 +924,7 @@ mod tests {
             shooter_size: 0.0,
             min_power_fraction: 0.0,
             strong_fraction: 0.0,
+            near_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         }
@@ -1155,6 +1183,7 @@ mod tests {
             shooter_size: 0.2,
             min_power_fraction: 0.0,
             strong_fraction: 0.0,
+            near_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         };
@@ -1182,6 +1211,71 @@ mod tests {
         assert_eq!(h2.choose_shooter().unwrap().node, NodeId::ROOT);
     }
 
+    /// A unit emitting floor with a wall standing on its edge x = 0 (facing +x), shooter size
+    /// 0.5: the first level-1 node, centred 0.25 from the wall (half its size), is near at
+    /// fraction 1 and goes on to level 2 (0.25, half the shooter size), and no further however
+    /// near; at fraction 0.4 it is not near; a level-1 node in the far column never is.
+    #[test]
+    fn a_near_shooter_descends_below_the_shooter_size_to_half_of_it() {
+        let floor = Polygon::new(
+            &[
+                v(0.0, 0.0, 0.0),
+                v(1.0, 0.0, 0.0),
+                v(1.0, 1.0, 0.0),
+                v(0.0, 1.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            0,
+        );
+        let wall = Polygon::new(
+            &[
+                v(0.0, 0.0, 0.0),
+                v(0.0, 1.0, 0.0),
+                v(0.0, 1.0, 1.0),
+                v(0.0, 0.0, 1.0),
+            ],
+            [0.5; 3],
+            [0.0; 3],
+            1,
+        );
+        assert!(wall.normal.x > 0.0);
+        let scene = Scene::from_polygons("corner", vec![floor, wall], vec!["f".into(), "w".into()]);
+        let s = HierarchySettings {
+            patch_size: 1.0 / 16.0,
+            max_level: 10,
+            shooter_size: 0.5,
+            min_power_fraction: 0.0,
+            strong_fraction: 0.0,
+            near_fraction: 1.0,
+            leave_out: true,
+            max_aspect: 0.0,
+        };
+        let first = |near_fraction: f64| {
+            let mut h = Hierarchy::new(
+                &scene,
+                &HierarchySettings {
+                    near_fraction,
+                    ..s.clone()
+                },
+            )
+            .unwrap();
+            h.choose_shooter().unwrap().node
+        };
+        // Uniform power: the descent takes the first child, (0, 0), by the wall.
+        assert_eq!(first(0.0), NodeId::new(1, 0, 0));
+        assert_eq!(first(0.4), NodeId::new(1, 0, 0));
+        assert_eq!(first(1.0), NodeId::new(2, 0, 0));
+        assert_eq!(first(100.0), NodeId::new(2, 0, 0));
+        // The far column: node (1, 0) at level 1 is centred 0.75 from the wall.
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        let node = h.choose_shooter().unwrap().node;
+        assert_eq!(node, NodeId::new(2, 0, 0));
+        h.mark_shot(0, NodeId::new(1, 0, 0));
+        h.mark_shot(0, NodeId::new(1, 0, 1));
+        assert_eq!(h.choose_shooter().unwrap().node, NodeId::new(1, 1, 0));
+    }
+
     #[test]
     fn a_strong_shooter_descends_below_the_shooter_size_to_a_quarter_of_it() {
         // The light (1 x 1, depth 4) holds all the unshot power; shooter size 0.2 stops the
@@ -1195,6 +1289,7 @@ mod tests {
             shooter_size: 0.2,
             min_power_fraction: 0.0,
             strong_fraction: 0.0,
+            near_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         };
@@ -1202,6 +1297,7 @@ mod tests {
         for (fraction, level) in [(0.0, 2), (1.0 / 16.0, 2), (0.9 / 64.0, 3), (0.9 / 256.0, 4)] {
             let mut h = with(HierarchySettings {
                 strong_fraction: fraction,
+                near_fraction: 0.0,
                 ..s.clone()
             });
             let sh = h.choose_shooter().unwrap();
@@ -1216,6 +1312,7 @@ mod tests {
         let mut h = with(HierarchySettings {
             shooter_size: 0.4,
             strong_fraction: 1.0 / 1024.0,
+            near_fraction: 0.0,
             ..s.clone()
         });
         assert_eq!(h.choose_shooter().unwrap().node.level, 3);
@@ -1223,6 +1320,7 @@ mod tests {
         // 10, still chosen first), a level-3 child's 10/64 is below 0.9/64 of 19.
         let mut h = with(HierarchySettings {
             strong_fraction: 0.9 / 64.0,
+            near_fraction: 0.0,
             ..s.clone()
         });
         h.add_unpushed(1, NodeId::ROOT, [9.0 / 16.0; 3]);
@@ -1255,6 +1353,7 @@ mod tests {
             shooter_size: 0.2,
             min_power_fraction: 0.0,
             strong_fraction: 0.0,
+            near_fraction: 0.0,
             leave_out: true,
             max_aspect: 0.0,
         };

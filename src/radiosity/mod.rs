@@ -13,6 +13,7 @@
 pub mod formfactor;
 pub mod hemicube;
 pub mod hierarchy;
+pub mod near;
 pub mod node;
 
 pub use hemicube::{Hemicube, Readback, RenderTiming, Shot};
