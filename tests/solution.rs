@@ -263,7 +263,7 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
     let truncated = dir.join("truncated.mrad");
     std::fs::write(&truncated, &good[..good.len() / 2]).unwrap();
     let mut other = good.clone();
-    other[8] = 3;
+    other[8] = 4;
     let version = dir.join("version.mrad");
     std::fs::write(&version, other).unwrap();
     let mut flipped = good.clone();
@@ -310,7 +310,7 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
         (
             &cornell,
             &version,
-            "format version 3; this build reads version 2",
+            "format version 4; this build reads version 3",
         ),
         (&cornell, &corrupt, "corrupt: checksum"),
         (&cornell, &text, "not a miprad solution file"),

@@ -57,7 +57,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 25] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 26] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -66,6 +66,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 25] = [
     "patch_size",
     "shooter_size",
     "strong_shooter",
+    "near_shooter",
     "acos",
     "accel",
     "overshoot",

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 17] = [
+pub(crate) const SHAPING: [&str; 18] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -28,6 +28,7 @@ pub(crate) const SHAPING: [&str; 17] = [
     "patch_size",
     "shooter_size",
     "strong_shooter",
+    "near_shooter",
     "max_aspect",
     "acos",
     "accel",

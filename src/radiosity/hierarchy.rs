@@ -196,6 +196,11 @@ pub struct Shooter {
     /// `area * dB`.
     pub power: Rgb,
     pub area: f64,
+    /// Levels the descent went below the shooter size because the node was near
+    /// ([`HierarchySettings::near_fraction`]): the shot's resolution is that of its ancestor
+    /// this many levels up (`4^levels` times the power), so a near node's links are as fine as
+    /// those its parent's shot would have made.
+    pub near_levels: u8,
 }
 
 /// Counters for the report: how often push-pulls ran and how often the greedy choice avoided one.
@@ -697,6 +702,7 @@ impl Hierarchy {
         let finest = self.settings.shooter_size / HierarchySettings::STRONG_SHOOTER_DIVISOR;
         let finest_near = self.settings.shooter_size / HierarchySettings::NEAR_SHOOTER_DIVISOR;
         let mut node = NodeId::ROOT;
+        let mut near_levels = 0;
         while node.level < self.depth[p] {
             let mut pick: Option<(NodeId, f64, f64)> = None;
             for c in node.children() {
@@ -708,17 +714,17 @@ impl Hierarchy {
             }
             let Some((c, power, area)) = pick else { break };
             let size = area.sqrt();
-            let small = size < self.settings.shooter_size
-                && !(strong > 0.0 && power >= strong && size >= finest)
-                && !(size >= finest_near
-                    && self.near.node_is_near(
-                        p,
-                        node,
-                        self.area[self.global_index(p, node)].sqrt(),
-                    ));
-            if power < threshold || small {
+            let below = size < self.settings.shooter_size
+                && !(strong > 0.0 && power >= strong && size >= finest);
+            let near = below
+                && size >= finest_near
+                && self
+                    .near
+                    .node_is_near(p, node, self.area[self.global_index(p, node)].sqrt());
+            if power < threshold || (below && !near) {
                 break;
             }
+            near_levels += u8::from(near);
             node = c;
         }
         let i = self.global_index(p, node);
@@ -729,6 +735,7 @@ impl Hierarchy {
             unshot,
             power: scaled(area, unshot),
             area,
+            near_levels,
         })
     }
 
@@ -1211,10 +1218,10 @@ mod tests {
         assert_eq!(h2.choose_shooter().unwrap().node, NodeId::ROOT);
     }
 
-    /// A unit emitting floor with a wall standing on its edge x = 0 (facing +x), shooter size
-    /// 0.5: the first level-1 node, centred 0.25 from the wall (half its size), is near at
-    /// fraction 1 and goes on to level 2 (0.25, half the shooter size), and no further however
-    /// near; at fraction 0.4 it is not near; a level-1 node in the far column never is.
+    /// A unit emitting floor with a wall standing on it at x = 0.02 (facing +x), shooter size
+    /// 0.5: the first level-1 node, centred 0.23 from the wall (under half its size), is near
+    /// at fraction 1 and goes on to level 2 (0.25, half the shooter size), and no further
+    /// however near; at fraction 0.4 it is not near; a level-1 node in the far column never is.
     #[test]
     fn a_near_shooter_descends_below_the_shooter_size_to_half_of_it() {
         let floor = Polygon::new(
@@ -1230,10 +1237,10 @@ mod tests {
         );
         let wall = Polygon::new(
             &[
-                v(0.0, 0.0, 0.0),
-                v(0.0, 1.0, 0.0),
-                v(0.0, 1.0, 1.0),
-                v(0.0, 0.0, 1.0),
+                v(0.02, 0.0, 0.0),
+                v(0.02, 1.0, 0.0),
+                v(0.02, 1.0, 1.0),
+                v(0.02, 0.0, 1.0),
             ],
             [0.5; 3],
             [0.0; 3],

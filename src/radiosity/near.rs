@@ -68,6 +68,17 @@ fn bounds(p: &Polygon) -> (DVec3, DVec3) {
     (lo, hi)
 }
 
+/// True when both ends of some edge of `p` lie on `q`: the two meet along `p`'s own boundary
+/// (walls meeting in a corner, a block's face standing on the floor). There the form factor is
+/// analytic and nothing is hidden; a finer shot only sees the receivers at more grazing angles,
+/// which links them coarser.
+fn holds_an_edge_of(q: &Polygon, p: &Polygon, eps: f64) -> bool {
+    let n = p.sides as usize;
+    let on_q =
+        |x: DVec3| point_polygon_distance(x, &q.corners[..q.sides as usize], q.normal) <= eps;
+    (0..n).any(|i| on_q(p.corners[i]) && on_q(p.corners[(i + 1) % n]))
+}
+
 impl NearIndex {
     /// The index for `fraction` (0: nothing is ever near). Polygon `q` is a candidate of `p`
     /// when some corner of `q` lies in front of `p`'s plane and their boxes come within
@@ -107,6 +118,7 @@ impl NearIndex {
                             && scene.polygons[q].corners[..scene.polygons[q].sides as usize]
                                 .iter()
                                 .any(|&c| (c - poly.corners[0]).dot(poly.normal) > eps)
+                            && !holds_an_edge_of(&scene.polygons[q], poly, eps)
                     })
                     .map(|q| q as u32)
                     .collect()
@@ -173,24 +185,28 @@ mod tests {
         assert!((h - 0.5f64.sqrt()).abs() < 1e-12);
     }
 
-    /// A unit floor with a wall standing on its edge x = 1 (facing -x) and a coplanar neighbour
-    /// at x < 0: a node by the wall is near, one in the middle is not, and the coplanar
-    /// neighbour never is.
+    fn wall_at(x: f64) -> Polygon {
+        Polygon::new(
+            &[
+                DVec3::new(x, 0.0, 0.0),
+                DVec3::new(x, 0.0, 1.0),
+                DVec3::new(x, 1.0, 1.0),
+                DVec3::new(x, 1.0, 0.0),
+            ],
+            [0.5; 3],
+            [0.0; 3],
+            1,
+        )
+    }
+
+    /// A unit floor with a wall standing on it at x = 0.9 (facing -x, a block's face) and a
+    /// coplanar neighbour at x < 0: a node by the wall is near, one in the middle is not, and
+    /// the coplanar neighbour never is.
     #[test]
     fn a_node_by_a_wall_is_near_and_one_in_the_middle_is_not() {
         let rho = [0.5; 3];
         let floor = Polygon::new(&square(0.0, 1.0), rho, [0.0; 3], 0);
-        let wall = Polygon::new(
-            &[
-                DVec3::new(1.0, 0.0, 0.0),
-                DVec3::new(1.0, 0.0, 1.0),
-                DVec3::new(1.0, 1.0, 1.0),
-                DVec3::new(1.0, 1.0, 0.0),
-            ],
-            rho,
-            [0.0; 3],
-            1,
-        );
+        let wall = wall_at(0.9);
         assert!(wall.normal.x < 0.0, "the wall faces the floor");
         let next = Polygon::new(&square(0.0, 1.0).map(|c| c - DVec3::X), rho, [0.0; 3], 2);
         let scene = Scene::from_polygons(
@@ -200,12 +216,31 @@ mod tests {
         );
         let index = NearIndex::new(&scene, 1.0);
         assert_eq!(index.candidates[0], vec![1]);
-        // A node of size 0.25 centred 0.125 from the wall: near; 0.375 from it: not.
+        // A node of size 0.25 centred 0.025 from the wall: near; 0.275 from it: not.
         assert!(index.is_near(0, DVec3::new(0.875, 0.5, 0.0), 0.25));
         assert!(!index.is_near(0, DVec3::new(0.625, 0.5, 0.0), 0.25));
         // By the coplanar neighbour (x = 0): not near.
         assert!(!index.is_near(0, DVec3::new(0.125, 0.5, 0.0), 0.25));
         // Off: nothing is near.
         assert!(!NearIndex::new(&scene, 0.0).is_near(0, DVec3::new(0.99, 0.5, 0.0), 0.25));
+        // The wall holds none of the floor's edges, but the floor holds the wall's bottom edge:
+        // the floor is no candidate of the wall.
+        assert!(
+            !index.candidates[1].contains(&0),
+            "{:?}",
+            index.candidates[1]
+        );
+    }
+
+    /// Polygons meeting along an edge of the shooter's polygon (a corner of a room) are not
+    /// near: a wall standing on the floor's edge x = 1 is no candidate of the floor.
+    #[test]
+    fn a_wall_on_the_floor_s_edge_is_not_near() {
+        let floor = Polygon::new(&square(0.0, 1.0), [0.5; 3], [0.0; 3], 0);
+        let scene =
+            Scene::from_polygons("t", vec![floor, wall_at(1.0)], vec!["f".into(), "w".into()]);
+        let index = NearIndex::new(&scene, 1.0);
+        assert!(index.candidates[0].is_empty());
+        assert!(!index.is_near(0, DVec3::new(0.99, 0.5, 0.0), 0.25));
     }
 }

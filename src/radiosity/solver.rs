@@ -510,7 +510,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.times.push_pull += pp;
         self.times.select += select_s - pp;
 
-        let res = self.resolution(shooter.power.iter().sum::<f64>().abs());
+        let res = self.resolution(
+            shooter.power.iter().sum::<f64>().abs() * 4f64.powi(i32::from(shooter.near_levels)),
+        );
         let poly = &self.scene.polygons[shooter.polygon];
         let shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
         let leave_out = self.settings.hierarchy.leave_out;
