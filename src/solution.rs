@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -388,6 +388,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.flag(s.depth_prepass);
     o.u8(accel_code(s.accel));
     o.flag(s.closure);
+    o.flag(s.power_centroid);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -451,6 +452,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
             .ok_or_else(|| SolutionError::invalid(format!("acceleration code {c}")))?
         },
         closure: r.flag("closure")?,
+        power_centroid: r.flag("power centroid")?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;

@@ -126,6 +126,9 @@ pub(crate) struct SolveArgs {
     /// No energy closure: each shot's form factors as computed, losing what no pixel links, and no link for nodes between pixel centres (the paper's method).
     #[arg(long)]
     pub no_closure: bool,
+    /// Shoot from each node's centre (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket.
+    #[arg(long)]
+    pub centre_shots: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -155,6 +158,7 @@ impl SolveArgs {
         s.tolerance = self.tolerance;
         s.floor_shader = self.floor_shader;
         s.closure = !self.no_closure;
+        s.power_centroid = !self.centre_shots;
         s.depth_prepass = !self.no_depth_prepass;
         let accel = [
             self.accel.map(|a| match a {

@@ -57,7 +57,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 26] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 27] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -72,6 +72,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 26] = [
     "overshoot",
     "relax",
     "no_closure",
+    "centre_shots",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

@@ -739,6 +739,68 @@ impl Hierarchy {
         })
     }
 
+    /// Where in `node` of `p` its unshot power lies: the parameter-space centroid `(u, v)` of
+    /// its descendants three levels down (or its leaves, if fewer), each weighted by its
+    /// positive unshot power `area * dB`. Where the descendant holding the
+    /// centroid is dark (under a quarter of the brightest descendant's power density: a ring
+    /// of light around a dark middle), the centre of the nearest bright descendant instead.
+    /// `None` when no descendant holds positive power. For a uniform node it is the node's
+    /// centre; for a node partly under a block, or around a lamp hanging just below it (its
+    /// hidden part dark), it moves out into the lit part, which is where the shot comes from.
+    pub fn power_centroid(&self, p: usize, node: NodeId) -> Option<(f64, f64)> {
+        let level = (node.level + 3).min(self.depth[p]);
+        let s = level - node.level;
+        let (mut w, mut u, mut v, mut brightest) = (0.0, 0.0, 0.0, 0.0f64);
+        let sub = |dx: u32, dy: u32| NodeId::new(level, (node.x << s) + dx, (node.y << s) + dy);
+        let centre = |c: NodeId| {
+            let (u0, v0, u1, v1) = c.uv_rect();
+            (0.5 * (u0 + u1), 0.5 * (v0 + v1))
+        };
+        let side = 1u32 << s;
+        for dy in 0..side {
+            for dx in 0..side {
+                let c = sub(dx, dy);
+                let db = sum3(self.db[self.global_index(p, c)]);
+                let power = self.area[self.global_index(p, c)] * db;
+                if power > 0.0 {
+                    let (cu, cv) = centre(c);
+                    w += power;
+                    u += power * cu;
+                    v += power * cv;
+                    brightest = brightest.max(db);
+                }
+            }
+        }
+        if w <= 0.0 {
+            return None;
+        }
+        let (u, v) = (u / w, v / w);
+        let bright = |c: NodeId| sum3(self.db[self.global_index(p, c)]) >= 0.25 * brightest;
+        // The descendant holding (u, v): its index along each axis inside the node.
+        let (nu0, nv0, nu1, nv1) = node.uv_rect();
+        let at = |t: f64, t0: f64, t1: f64| {
+            (((t - t0) / (t1 - t0) * f64::from(side)) as u32).min(side - 1)
+        };
+        if bright(sub(at(u, nu0, nu1), at(v, nv0, nv1))) {
+            return Some((u, v));
+        }
+        let mut best: Option<(f64, (f64, f64))> = None;
+        for dy in 0..side {
+            for dx in 0..side {
+                let c = sub(dx, dy);
+                if !bright(c) {
+                    continue;
+                }
+                let (cu, cv) = centre(c);
+                let d = (cu - u).powi(2) + (cv - v).powi(2);
+                if best.is_none_or(|b| d < b.0) {
+                    best = Some((d, (cu, cv)));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+
     /// The shooter's unshot radiosity has left: `dB = 0` on `node` and its subtree, its
     /// ancestors re-pulled, `p`'s unshot power reduced. Returns the power removed (sum of the
     /// subtree's leaf `area * dB`). O(subtree + level). Leaves `dI` and the dirty flag alone.
@@ -1216,6 +1278,61 @@ mod tests {
         )
         .unwrap();
         assert_eq!(h2.choose_shooter().unwrap().node, NodeId::ROOT);
+    }
+
+    /// The power centroid: a uniform node's centre; with one quadrant shot, the centroid of
+    /// the other three; with the middle shot (a lamp's dark footprint in a ceiling), the
+    /// nearest bright descendant's centre, not the dark middle.
+    #[test]
+    fn the_power_centroid_moves_out_of_the_dark_part() {
+        let lamp = Polygon::new(
+            &[
+                v(0.0, 0.0, 0.0),
+                v(1.0, 0.0, 0.0),
+                v(1.0, 1.0, 0.0),
+                v(0.0, 1.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            0,
+        );
+        let scene = Scene::from_polygons("lamp", vec![lamp], vec!["l".into()]);
+        let s = HierarchySettings {
+            patch_size: 1.0 / 8.0,
+            max_level: 10,
+            shooter_size: 0.0,
+            min_power_fraction: 0.0,
+            strong_fraction: 0.0,
+            near_fraction: 0.0,
+            leave_out: true,
+            max_aspect: 0.0,
+        };
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        assert_eq!(h.depth(0), 3);
+        let close =
+            |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12;
+        assert!(close(
+            h.power_centroid(0, NodeId::ROOT).unwrap(),
+            (0.5, 0.5)
+        ));
+        h.mark_shot(0, NodeId::new(1, 0, 0));
+        let c = h.power_centroid(0, NodeId::ROOT).unwrap();
+        assert!(close(c, (7.0 / 12.0, 7.0 / 12.0)), "{c:?}");
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        for (x, y) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
+            h.mark_shot(0, NodeId::new(2, x, y));
+        }
+        let (u, v) = h.power_centroid(0, NodeId::ROOT).unwrap();
+        let outside = |t: f64| !(0.25..=0.75).contains(&t);
+        assert!(outside(u) || outside(v), "({u}, {v}) in the dark middle");
+        let d = ((u - 0.5).powi(2) + (v - 0.5).powi(2)).sqrt();
+        assert!(
+            (d - (0.3125f64.powi(2) + 0.0625f64.powi(2)).sqrt()).abs() < 1e-12,
+            "{d}"
+        );
+        // Nothing left: no centroid.
+        h.mark_shot(0, NodeId::ROOT);
+        assert!(h.power_centroid(0, NodeId::ROOT).is_none());
     }
 
     /// A unit emitting floor with a wall standing on it at x = 0.02 (facing +x), shooter size

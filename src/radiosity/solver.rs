@@ -42,6 +42,11 @@ pub struct SolveSettings {
     /// leaves the scene (see [`Solver::step`]). Off reproduces the paper's method exactly,
     /// losing what no pixel centre links.
     pub closure: bool,
+    /// Shoot from where the node's unshot power lies ([`Hierarchy::power_centroid`]) rather
+    /// than from its centre: a node partly hidden (under a block, around a lamp hanging just
+    /// below it) then sees the scene from its lit part instead of from inside the pocket,
+    /// where its energy would be lost. Off (`--centre-shots`) reproduces the paper's method.
+    pub power_centroid: bool,
 }
 
 /// How a shot's power is accelerated.
@@ -116,6 +121,7 @@ impl SolveSettings {
             depth_prepass: true,
             accel: Acceleration::Auto,
             closure: true,
+            power_centroid: true,
         }
     }
 
@@ -514,7 +520,12 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             shooter.power.iter().sum::<f64>().abs() * 4f64.powi(i32::from(shooter.near_levels)),
         );
         let poly = &self.scene.polygons[shooter.polygon];
-        let shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
+        let mut shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
+        if self.settings.power_centroid {
+            if let Some((u, v)) = self.hierarchy.power_centroid(shooter.polygon, shooter.node) {
+                shot.centre = poly.point(u, v);
+            }
+        }
         let leave_out = self.settings.hierarchy.leave_out;
         let cull_start = Instant::now();
         let culling = if leave_out {
