@@ -98,7 +98,10 @@ fn stiff_box(
         Accel::Relax => Acceleration::Relax,
     };
     // The bound below is the unclosed method's (the paper's): its `s` is the links' own sum.
+    // Its identity needs one form-factor matrix: every shot of a face from the face's centre
+    // (the power centroid would move the eye as the face's unshot power shifts).
     s.closure = false;
+    s.power_centroid = false;
     let gpu = gpu();
     let mut session = miprad::session::Session::new(&gpu, &scene, &s).unwrap();
     let solver = &mut session.solver;
