@@ -239,8 +239,8 @@ impl<'a> Tracer<'a> {
             if hit.normal.dot(w) >= 0.0 {
                 break; // its back: black
             }
-            for k in 0..3 {
-                through[k] *= hit.reflectance[k];
+            for (t, r) in through.iter_mut().zip(hit.reflectance) {
+                *t *= r;
             }
             if bounce + 1 >= ROULETTE_FROM {
                 let keep = through.iter().cloned().fold(0.0, f64::max).min(0.95);
@@ -296,8 +296,8 @@ pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
                     let (x, p) = sampler.sample(&mut rng);
                     let b = tracer.radiosity(x, p, &mut rng);
                     let total: f64 = b.iter().sum();
-                    for k in 0..3 {
-                        acc.0[k] += b[k];
+                    for (a, v) in acc.0.iter_mut().zip(b) {
+                        *a += v;
                     }
                     acc.1 += total;
                     acc.2 += total * total;
