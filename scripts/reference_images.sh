@@ -19,4 +19,4 @@ SCENE=scenes/cornell/cornell.obj
 SIZE=(--width 256 --height 256 --cache "$CACHE")
 "$M" render "$SCENE" --reference -o docs/cornell-reference.png "${SIZE[@]}" | grep -E '^(reference|wrote)'
 "$M" render "$SCENE" -o docs/cornell-ours.png --difference docs/cornell-difference.png "${SIZE[@]}" \
-    --path-trace 200000 | grep -E '^(stopped|reference|difference|the path|object|path|  [a-z_0-9]+ +ours|wrote)'
+    --object-paths 200000 | grep -E '^(stopped|reference|difference|the path|object|path|  [a-z_0-9]+ +ours|wrote)'

@@ -963,3 +963,86 @@ fn object_means_against_the_reference_are_exact_on_the_reference_itself() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// `render --path-traced` inside a closed box of uniform emission: every pixel near
+// E / (1 - rho) / pi. A solve's image compared with it (`--compare`) is within a few per cent
+// per block, and a size that does not match fails before anything is solved or written.
+#[test]
+fn a_path_traced_image_compares_with_a_solve_s() {
+    let dir = temp_dir("path-traced");
+    let obj = write_obj(&closed_box([1.0, 1.2, 0.8], 0.5, 1.0), &dir, "box");
+    let traced = dir.join("traced.exr");
+    let size = ["--width", "48", "--height", "32"];
+    let (code, stdout, stderr) = Miprad::new()
+        .arg("render")
+        .arg(&obj)
+        .arg("--path-traced")
+        .arg("64")
+        .arg("-o")
+        .arg(&traced)
+        .args(size)
+        .args(["--camera", &inside_camera()])
+        .output();
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("path-traced, 64 paths per pixel"),
+        "{stdout}"
+    );
+    let (w, h, px) = read_exr(&traced);
+    assert_eq!((w, h), (48, 32));
+    let want = 2.0 / std::f64::consts::PI;
+    let mean = px.iter().map(|p| f64::from(p[0])).sum::<f64>() / px.len() as f64;
+    assert!(
+        (mean / want - 1.0).abs() < 0.02,
+        "mean {mean} against {want}"
+    );
+
+    let ours = dir.join("ours.exr");
+    let (code, stdout, stderr) = Miprad::new()
+        .arg("render")
+        .arg(&obj)
+        .arg("-o")
+        .arg(&ours)
+        .args(size)
+        .args(["--camera", &inside_camera(), "--validate", "--compare"])
+        .arg(&traced)
+        .output();
+    assert_eq!(code, 0, "{stderr}");
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("compared with"))
+        .unwrap_or_else(|| panic!("no comparison: {stdout}"));
+    // 6 x 4 blocks of 8 x 8; none holds a light (the whole box emits alike), though a noisy
+    // pixel of the path tracer may leave one out.
+    let blocks: usize = line
+        .split(" over ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no block count in {line}"));
+    assert!((22..=24).contains(&blocks), "{line}");
+    let rms: f64 = line
+        .split("luminance ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no RMS in {line}"));
+    assert!(rms < 5.0, "{line}");
+
+    let other = dir.join("other.exr");
+    let (code, _, stderr) = Miprad::new()
+        .arg("render")
+        .arg(&obj)
+        .arg("-o")
+        .arg(&other)
+        .args(["--width", "40", "--height", "32", "--compare"])
+        .arg(&traced)
+        .output();
+    assert_eq!(code, 1);
+    assert!(
+        stderr.contains("but the image to write is 40x32"),
+        "{stderr}"
+    );
+    assert!(!other.exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -52,6 +52,18 @@ pub(crate) struct RenderArgs {
     pub frames: Option<usize>,
     #[command(flatten)]
     pub reference: ReferenceArgs,
+    /// Render the view by path tracing on the CPU instead of solving, N paths per pixel (an
+    /// image free of any patch or hemicube, to compare a solve's image with; --compare). The
+    /// options that shape or stop a solve do not apply.
+    #[arg(long, value_name = "N", conflicts_with_all = NOT_WITH_REFERENCE,
+          conflicts_with_all = ["uses_reference", "camera_path"],
+          value_parser = clap::value_parser!(u32).range(1..))]
+    pub path_traced: Option<u32>,
+    /// After writing the image (.exr), compare it with IMAGE.exr (the same view and size, e.g.
+    /// from --path-traced): print the RMS and the mean of the relative difference of luminance
+    /// over 8 x 8-pixel blocks, leaving out the blocks that hold a light and the dark ones.
+    #[arg(long, value_name = "IMAGE.exr", conflicts_with = "camera_path")]
+    pub compare: Option<PathBuf>,
 }
 
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
@@ -130,7 +142,7 @@ pub(crate) struct ReferenceArgs {
     /// error).
     #[arg(long, value_name = "N", requires = "difference",
           value_parser = clap::value_parser!(u64).range(2..))]
-    pub path_trace: Option<u64>,
+    pub object_paths: Option<u64>,
     #[arg(long, value_name = "N", requires = "uses_reference", help = format!(
         "The reference is path-traced: every patch the mean of N Monte Carlo paths from points uniform over it, with no discretisation error; its own error estimate is its noise, which the printed differences also hold (taken out in quadrature where printed so). 0: the patch solve instead (--reference-rays, --reference-points) [default: {}, as the bench's]",
         miprad::bench::REFERENCE_PATHS))]
@@ -347,13 +359,121 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             args.image.exposure
         );
     }
+    if args.compare.is_some()
+        && args
+            .output
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            != Some("exr".into())
+    {
+        bail!(
+            "--compare needs an .exr output (linear radiance), not {}",
+            args.output.display()
+        );
+    }
+    // Read before anything is solved or written: a bad image fails first.
+    let compare_with = match &args.compare {
+        Some(p) => {
+            let img = read_exr(p)?;
+            if (img.width, img.height) != (args.image.width, args.image.height) {
+                bail!(
+                    "--compare {}: {}x{}, but the image to write is {}x{} (--width, --height)",
+                    p.display(),
+                    img.width,
+                    img.height,
+                    args.image.width,
+                    args.image.height
+                );
+            }
+            Some(img)
+        }
+        None => None,
+    };
     let cameras = cameras(args)?;
-    if args.reference.reference {
-        return render_reference(args, cameras.as_deref());
+    if let Some(paths) = args.path_traced {
+        render_path_traced(args, paths)?;
+    } else if args.reference.reference {
+        render_reference(args, cameras.as_deref())?;
+    } else if let Some(solution) = &args.solution {
+        render_saved(args, solution, cameras.as_deref())?;
+    } else {
+        render_solved(args, cameras.as_deref())?;
     }
-    if let Some(solution) = &args.solution {
-        return render_saved(args, solution, cameras.as_deref());
+    if let Some(theirs) = compare_with {
+        let ours = read_exr(&args.output)?;
+        let c = miprad::reference::path::compare_images(&ours, &theirs, 8).ok_or_else(|| {
+            anyhow!(
+                "--compare {}: {}x{} against {}x{}, or no 8 x 8 block both lit and free of a light",
+                args.compare.as_deref().unwrap_or(Path::new("")).display(),
+                ours.width,
+                ours.height,
+                theirs.width,
+                theirs.height
+            )
+        })?;
+        println!(
+            "compared with {} over {} blocks of 8 x 8 ({} with a light or dark left out): RMS \
+             relative difference of luminance {:.2} %, mean {:+.2} %, mean luminance ratio {:.4}",
+            args.compare.as_deref().unwrap_or(Path::new("")).display(),
+            c.blocks,
+            c.left_out,
+            100.0 * c.rms,
+            100.0 * c.mean,
+            c.mean_ratio
+        );
     }
+    Ok(())
+}
+
+/// `--path-traced`: the view by the CPU path tracer, written to the output.
+fn render_path_traced(args: &RenderArgs, paths: u32) -> Result<()> {
+    let (scene, _) = args.solve.load(&args.scene)?;
+    let camera = args
+        .image
+        .render_settings()
+        .camera
+        .or(scene.camera)
+        .unwrap_or_else(|| miprad::render::default_camera(&scene));
+    let t = std::time::Instant::now();
+    let img = miprad::reference::path::render(
+        &scene,
+        &camera,
+        args.image.width,
+        args.image.height,
+        paths,
+        1,
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+    )?;
+    write_image(&args.output, &img, args.image.exposure)?;
+    println!(
+        "wrote {} (path-traced, {paths} paths per pixel, {:.1} s)",
+        args.output.display(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// An EXR image's first RGBA layer as linear radiance, row 0 at the top.
+fn read_exr(path: &Path) -> Result<miprad::render::Image> {
+    let read = exr::prelude::read_first_rgba_layer_from_file(
+        path,
+        |res, _| (res.width(), vec![[0.0f32; 3]; res.width() * res.height()]),
+        |px: &mut (usize, Vec<[f32; 3]>), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+            px.1[pos.y() * px.0 + pos.x()] = [r, g, b];
+        },
+    )
+    .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let l = read.layer_data;
+    Ok(miprad::render::Image {
+        width: l.size.width() as u32,
+        height: l.size.height() as u32,
+        radiance: l.channel_data.pixels.1,
+    })
+}
+
+/// A solve, then its views, the difference and the report.
+fn render_solved(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()> {
     let prepared = args.saved.prepare(&args.solve, &args.scene)?;
     let scene = &prepared.scene;
     // The reference before the solve: whatever fails there fails before any output.
@@ -405,14 +525,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     for p in &written {
         println!("wrote {}", p.display());
     }
-    let images = write_views(
-        &gpu,
-        &mut renderer,
-        scene,
-        &hierarchy,
-        args,
-        cameras.as_deref(),
-    )?;
+    let images = write_views(&gpu, &mut renderer, scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
     let difference = match &reference {
         Some(r) => Some(write_difference(
@@ -448,7 +561,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
                     "images": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
                     "views": images.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
                     "camera_path": args.camera_path.as_ref().map(|p| p.display().to_string()),
-                    "cameras": cameras.as_deref().map(|cs| cs.iter().map(camera).collect::<Vec<_>>()),
+                    "cameras": cameras.map(|cs| cs.iter().map(camera).collect::<Vec<_>>()),
                     "width": args.image.width,
                     "height": args.image.height,
                     "camera": camera(c),
@@ -571,7 +684,7 @@ fn write_difference(
         100.0 * worst,
         means.join(", ")
     );
-    if let Some(paths) = args.reference.path_trace {
+    if let Some(paths) = args.reference.object_paths {
         print_path_traced(scene, &d, paths);
     }
     println!(
@@ -584,7 +697,7 @@ fn write_difference(
     Ok(d)
 }
 
-/// `--path-trace`: every object's mean in the solution and the reference against a path
+/// `--object-paths`: every object's mean in the solution and the reference against a path
 /// tracer's, one line each.
 fn print_path_traced(scene: &Scene, d: &Difference, paths: u64) {
     let t = std::time::Instant::now();

@@ -338,6 +338,143 @@ pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
         .collect()
 }
 
+/// A camera image by path tracing: each pixel the mean over `paths_per_pixel` primary rays,
+/// jittered over the pixel, of the radiance `B / pi` of the first front face hit (a back face
+/// or nothing is black), `B` estimated by one path from the hit. Linear radiance, row 0 at the
+/// top, framed as [`crate::render`] frames `camera` (the same frame and field of view), so the
+/// two compare pixel for pixel.
+pub fn render(
+    scene: &Scene,
+    camera: &crate::scene::Camera,
+    width: u32,
+    height: u32,
+    paths_per_pixel: u32,
+    seed: u64,
+    threads: usize,
+) -> crate::error::Result<crate::render::Image> {
+    let (right, up, forward) = crate::render::camera_frame(camera)?;
+    let t = (0.5 * camera.fov_y_deg).to_radians().tan();
+    let aspect = f64::from(width) / f64::from(height.max(1));
+    let tracer = Tracer::new(scene);
+    let rows = Mutex::new(vec![Vec::new(); height as usize]);
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let y = next.fetch_add(1, Ordering::Relaxed);
+                if y >= height as usize {
+                    break;
+                }
+                let mut rng = Rng::new(seed, 1 << 41, y as u64);
+                let row: Vec<[f32; 3]> = (0..width)
+                    .map(|x| {
+                        let mut sum = [0.0f64; 3];
+                        for _ in 0..paths_per_pixel {
+                            let nx = 2.0 * (f64::from(x) + rng.unit()) / f64::from(width) - 1.0;
+                            let ny = 2.0 * (y as f64 + rng.unit()) / f64::from(height) - 1.0;
+                            let dir = forward + right * (nx * t * aspect) - up * (ny * t);
+                            let ray = Ray::new(camera.eye, dir);
+                            let Some((h, q)) =
+                                tracer
+                                    .bvh
+                                    .closest_except(&ray, 0.0, f64::INFINITY, u32::MAX)
+                            else {
+                                continue;
+                            };
+                            let q = q as usize;
+                            if scene.polygons[q].normal.dot(dir) >= 0.0 {
+                                continue;
+                            }
+                            let b = tracer.radiosity(camera.eye + dir * h, q, &mut rng);
+                            for (s, v) in sum.iter_mut().zip(b) {
+                                *s += v;
+                            }
+                        }
+                        let n = f64::from(paths_per_pixel.max(1)) * PI;
+                        sum.map(|v| (v / n) as f32)
+                    })
+                    .collect();
+                rows.lock().unwrap_or_else(|e| e.into_inner())[y] = row;
+            });
+        }
+    });
+    Ok(crate::render::Image {
+        width,
+        height,
+        radiance: rows
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+            .into_iter()
+            .flatten()
+            .collect(),
+    })
+}
+
+/// Two images of one view compared over `block x block`-pixel blocks of luminance
+/// (Rec. 709 weights): the RMS and the mean of `ours / theirs - 1` over the blocks, leaving out
+/// the blocks that hold a light (a pixel above 10 times the median pixel's luminance in
+/// `theirs`: its edge measures anti-aliasing, not radiosity) and the dark ones (mean under
+/// 1e-3 of the median), and the ratio of the two images' mean luminance over the blocks kept.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImageComparison {
+    pub rms: f64,
+    pub mean: f64,
+    pub mean_ratio: f64,
+    pub blocks: usize,
+    pub left_out: usize,
+}
+
+/// See [`ImageComparison`]. `None` when the sizes differ or no block is kept.
+pub fn compare_images(
+    ours: &crate::render::Image,
+    theirs: &crate::render::Image,
+    block: u32,
+) -> Option<ImageComparison> {
+    if ours.width != theirs.width || ours.height != theirs.height || block == 0 {
+        return None;
+    }
+    let lum = |p: [f32; 3]| {
+        0.2126 * f64::from(p[0]) + 0.7152 * f64::from(p[1]) + 0.0722 * f64::from(p[2])
+    };
+    let mut all: Vec<f64> = theirs.radiance.iter().map(|&p| lum(p)).collect();
+    all.sort_by(f64::total_cmp);
+    let median = all[all.len() / 2];
+    let (mut sq, mut sum, mut n, mut left_out, mut so, mut st) =
+        (0.0, 0.0, 0usize, 0usize, 0.0, 0.0);
+    for by in 0..theirs.height / block {
+        for bx in 0..theirs.width / block {
+            let (mut a, mut b, mut light) = (0.0, 0.0, false);
+            for y in by * block..(by + 1) * block {
+                for x in bx * block..(bx + 1) * block {
+                    let i = (y * theirs.width + x) as usize;
+                    let l = lum(theirs.radiance[i]);
+                    light |= l > 10.0 * median;
+                    a += lum(ours.radiance[i]);
+                    b += l;
+                }
+            }
+            let pixels = f64::from(block * block);
+            if light || b / pixels < 1e-3 * median {
+                left_out += 1;
+                continue;
+            }
+            let e = a / b - 1.0;
+            sq += e * e;
+            sum += e;
+            n += 1;
+            so += a;
+            st += b;
+        }
+    }
+    (n > 0).then(|| ImageComparison {
+        rms: (sq / n as f64).sqrt(),
+        mean: sum / n as f64,
+        mean_ratio: so / st,
+        blocks: n,
+        left_out,
+    })
+}
+
 /// A reference computed by path tracing: every patch of `s.level` valued by the mean of
 /// `s.paths` paths from points uniform over its area. Each estimate is unbiased: the only
 /// error is Monte Carlo noise, and the own error estimate ([`ErrorParts::visibility`], with
@@ -598,6 +735,115 @@ mod tests {
             "{got} against {exact} ({se})"
         );
         assert!(se < 1e-2, "{se}");
+    }
+
+    /// Inside the closed cube of uniform emission every pixel's radiance is
+    /// `E / (1 - rho) / pi`: the image's mean within 4 standard errors of the pixels' spread.
+    #[test]
+    fn a_path_traced_image_inside_a_closed_cube_is_its_closed_form_radiance() {
+        let rho = 0.5;
+        let p = |x: [f64; 3]| x;
+        let faces = [
+            [
+                p([0., 0., 0.]),
+                p([0., 1., 0.]),
+                p([1., 1., 0.]),
+                p([1., 0., 0.]),
+            ],
+            [
+                p([0., 0., 1.]),
+                p([1., 0., 1.]),
+                p([1., 1., 1.]),
+                p([0., 1., 1.]),
+            ],
+            [
+                p([0., 0., 0.]),
+                p([1., 0., 0.]),
+                p([1., 0., 1.]),
+                p([0., 0., 1.]),
+            ],
+            [
+                p([0., 1., 0.]),
+                p([0., 1., 1.]),
+                p([1., 1., 1.]),
+                p([1., 1., 0.]),
+            ],
+            [
+                p([0., 0., 0.]),
+                p([0., 0., 1.]),
+                p([0., 1., 1.]),
+                p([0., 1., 0.]),
+            ],
+            [
+                p([1., 0., 0.]),
+                p([1., 1., 0.]),
+                p([1., 1., 1.]),
+                p([1., 0., 1.]),
+            ],
+        ];
+        let polygons: Vec<Polygon> = faces
+            .iter()
+            .map(|&c| {
+                let poly = quad(c, rho, 1.0, 0);
+                let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
+                if poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0 {
+                    poly
+                } else {
+                    quad([c[3], c[2], c[1], c[0]], rho, 1.0, 0)
+                }
+            })
+            .collect();
+        let scene = Scene::from_polygons("cube", polygons, vec!["cube".into()]);
+        let camera = crate::scene::Camera {
+            eye: DVec3::new(0.5, 0.4, 0.3),
+            target: DVec3::new(1.0, 1.0, 0.8),
+            up: DVec3::Z,
+            fov_y_deg: 90.0,
+        };
+        let img = render(&scene, &camera, 32, 24, 16, 3, 2).unwrap();
+        assert_eq!(
+            (img.width, img.height, img.radiance.len()),
+            (32, 24, 32 * 24)
+        );
+        let v: Vec<f64> = img.radiance.iter().map(|p| f64::from(p[0])).collect();
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        let exact = 1.0 / (1.0 - rho) / PI;
+        let se = (var / n).sqrt();
+        assert!(
+            (mean - exact).abs() < 4.0 * se,
+            "{mean} against {exact} (+-{se})"
+        );
+        assert!(se < 0.01 * exact, "{se}");
+    }
+
+    /// The block comparison: an image against itself is exact; ten percent brighter everywhere
+    /// is 10 % in RMS and mean; a block holding a light is left out.
+    #[test]
+    fn image_comparison_measures_blocks_and_leaves_out_lights() {
+        let flat = |v: f32| crate::render::Image {
+            width: 16,
+            height: 16,
+            radiance: vec![[v; 3]; 256],
+        };
+        let a = flat(1.0);
+        let same = compare_images(&a, &a, 8).unwrap();
+        assert_eq!(
+            (same.rms, same.mean, same.mean_ratio, same.blocks),
+            (0.0, 0.0, 1.0, 4)
+        );
+        let b = flat(1.1);
+        let c = compare_images(&b, &a, 8).unwrap();
+        assert!(
+            (c.rms - 0.1).abs() < 1e-6 && (c.mean - 0.1).abs() < 1e-6,
+            "{c:?}"
+        );
+        let mut lit = flat(1.0);
+        lit.radiance[0] = [100.0; 3];
+        let d = compare_images(&b, &lit, 8).unwrap();
+        assert_eq!((d.blocks, d.left_out), (3, 1));
+        assert!(compare_images(&a, &flat(1.0), 0).is_none());
     }
 
     #[test]
