@@ -335,8 +335,8 @@ pub fn markdown(s: &BenchSummary) -> String {
          *lit* ones, whose reference radiosity is at least {} of the scene's mean ({} of the \
          area is dark and left out there). Over all patches, patches the reference leaves dark \
          while the solution's patch mean is lit count relative errors up to 1e6 and can dominate \
-         (in the Cornell box: floor patches whose centre lies under a block, the ceiling behind \
-         the light), because the reference values a patch from a few points in it (its own estimate covers that).\n",
+         (in the Cornell box: floor patches under a block, the ceiling behind the light, which \
+         a solution lights where it links coarser than the contact line).\n",
         pct(LIT_FRACTION),
         pct(dark_area(s))
     );
