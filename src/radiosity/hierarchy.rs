@@ -760,8 +760,9 @@ impl Hierarchy {
         for dy in 0..side {
             for dx in 0..side {
                 let c = sub(dx, dy);
-                let db = sum3(self.db[self.global_index(p, c)]);
-                let power = self.area[self.global_index(p, c)] * db;
+                let i = self.global_index(p, c);
+                let db = sum3(self.db[i]);
+                let power = self.area[i] * db;
                 if power > 0.0 {
                     let (cu, cv) = centre(c);
                     w += power;

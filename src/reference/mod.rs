@@ -323,11 +323,7 @@ pub fn compare(
             mean += a * (b[0] + b[1] + b[2]) / 3.0;
         }
     }
-    let floor = if total_area > 0.0 && mean > 0.0 {
-        FLOOR_FRACTION * mean / total_area
-    } else {
-        f64::MIN_POSITIVE
-    };
+    let (floor, _) = floor_and_lit_threshold(total_area, mean);
     let objects = scene.objects.len().max(
         scene
             .polygons
@@ -529,6 +525,20 @@ pub fn solve(scene: &Scene, s: &ReferenceSettings) -> Result<Reference> {
     })
 }
 
+/// The relative errors' floor ([`compare`]) and the lit threshold ([`LIT_FRACTION`]) of a
+/// reference whose patches cover `area` with `weighted` the area-weighted sum of their
+/// channel-averaged radiosity.
+fn floor_and_lit_threshold(area: f64, weighted: f64) -> (f64, f64) {
+    if area > 0.0 && weighted > 0.0 {
+        (
+            FLOOR_FRACTION * weighted / area,
+            LIT_FRACTION * weighted / area,
+        )
+    } else {
+        (f64::MIN_POSITIVE, 0.0)
+    }
+}
+
 /// The own error estimate from the solves `[mean, a, M_a, T_a, M_b, T_b]` (per patch, in patch
 /// order): the reference, the combined rule with ray set a, and the midpoint and trapezoid
 /// rules with each set.
@@ -551,14 +561,7 @@ fn own_error(patches: &[solve::Patch], b: [&[Rgb]; 6]) -> OwnError {
         .zip(mean)
         .map(|(p, b)| p.area * mean3(*b))
         .sum();
-    let (floor, threshold) = if area > 0.0 && weighted > 0.0 {
-        (
-            FLOOR_FRACTION * weighted / area,
-            LIT_FRACTION * weighted / area,
-        )
-    } else {
-        (f64::MIN_POSITIVE, 0.0)
-    };
+    let (floor, threshold) = floor_and_lit_threshold(area, weighted);
     // [all, lit]: area, sum A e_vis^2, sum A D_a D_b.
     let mut sums = [[0.0f64; 3]; 2];
     for (j, p) in patches.iter().enumerate() {

@@ -15,16 +15,12 @@
 //! It shares with the rest of the crate only scene loading and the reference's BVH.
 
 use super::bvh::{Bvh, Ray};
-use super::{
-    ErrorParts, OwnError, Reference, ReferenceSettings, ReferenceStats, FLOOR_FRACTION,
-    LIT_FRACTION,
-};
+use super::{ErrorParts, OwnError, Reference, ReferenceSettings, ReferenceStats};
 use crate::radiosity::node::NodeId;
 use crate::scene::{Rgb, Scene};
 use glam::DVec3;
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// Samples per job: each job has its own random stream, so results do not depend on the
 /// thread count.
@@ -126,30 +122,45 @@ impl Sampler {
     }
 }
 
-/// splitmix64, one stream per job.
-struct Rng(u64);
+/// One random stream per job (keyed by what the job is), so no result depends on the thread
+/// count.
+type Rng = super::solve::SplitMix;
 
-impl Rng {
-    fn new(seed: u64, object: u64, chunk: u64) -> Rng {
-        let mut r = Rng(seed);
-        for v in [object, chunk] {
-            r.0 = r.next() ^ v;
+fn stream(seed: u64, a: u64, b: u64) -> Rng {
+    Rng::from_keys(seed, &[a, b])
+}
+
+/// `work(job)` for every job in `0..jobs` over `threads` threads, the results in job order.
+fn parallel<T: Send>(jobs: usize, threads: usize, work: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let next = AtomicUsize::new(0);
+    let mut slots: Vec<Option<T>> = (0..jobs).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads.clamp(1, jobs.max(1)))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let job = next.fetch_add(1, Ordering::Relaxed);
+                        if job >= jobs {
+                            break done;
+                        }
+                        done.push((job, work(job)));
+                    }
+                })
+            })
+            .collect();
+        for h in handles {
+            match h.join() {
+                Ok(done) => {
+                    for (job, v) in done {
+                        slots[job] = Some(v);
+                    }
+                }
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
         }
-        r.0 = r.next();
-        r
-    }
-
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
+    });
+    slots.into_iter().flatten().collect()
 }
 
 /// A cosine-distributed direction about the unit normal `n`.
@@ -275,44 +286,36 @@ pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
         })
         .filter(|(_, sampler)| sampler.total() > 0.0)
         .collect();
-    let chunks = s.paths_per_object.div_ceil(CHUNK);
-    let jobs = objects.len() * chunks as usize;
-    // Per object: sums of B per channel, of the channel sum, and of its square.
-    let sums = Mutex::new(vec![([0.0f64; 3], 0.0f64, 0.0f64); objects.len()]);
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|scope| {
-        for _ in 0..s.threads.max(1) {
-            scope.spawn(|| loop {
-                let job = next.fetch_add(1, Ordering::Relaxed);
-                if job >= jobs {
-                    break;
-                }
-                let (i, chunk) = (job / chunks as usize, (job % chunks as usize) as u64);
-                let (o, sampler) = &objects[i];
-                let mut rng = Rng::new(s.seed, *o as u64, chunk);
-                let count = CHUNK.min(s.paths_per_object - chunk * CHUNK);
-                let mut acc = ([0.0; 3], 0.0, 0.0);
-                for _ in 0..count {
-                    let (x, p) = sampler.sample(&mut rng);
-                    let b = tracer.radiosity(x, p, &mut rng);
-                    let total: f64 = b.iter().sum();
-                    for (a, v) in acc.0.iter_mut().zip(b) {
-                        *a += v;
-                    }
-                    acc.1 += total;
-                    acc.2 += total * total;
-                }
-                let mut sums = sums.lock().unwrap_or_else(|e| e.into_inner());
-                let entry = &mut sums[i];
-                for k in 0..3 {
-                    entry.0[k] += acc.0[k];
-                }
-                entry.1 += acc.1;
-                entry.2 += acc.2;
-            });
+    let chunks = s.paths_per_object.div_ceil(CHUNK) as usize;
+    // Per job (a chunk of an object's paths): sums of B per channel, of the channel sum, and
+    // of its square.
+    let chunk_sums = parallel(objects.len() * chunks, s.threads, |job| {
+        let (i, chunk) = (job / chunks, (job % chunks) as u64);
+        let (o, sampler) = &objects[i];
+        let mut rng = stream(s.seed, *o as u64, chunk);
+        let mut acc = ([0.0; 3], 0.0, 0.0);
+        for _ in 0..CHUNK.min(s.paths_per_object - chunk * CHUNK) {
+            let (x, p) = sampler.sample(&mut rng);
+            let b = tracer.radiosity(x, p, &mut rng);
+            let total: f64 = b.iter().sum();
+            for (a, v) in acc.0.iter_mut().zip(b) {
+                *a += v;
+            }
+            acc.1 += total;
+            acc.2 += total * total;
         }
+        acc
     });
-    let sums = sums.into_inner().unwrap_or_else(|e| e.into_inner());
+    // Summed per object in job order: the same bits whatever the thread count.
+    let mut sums = vec![([0.0f64; 3], 0.0f64, 0.0f64); objects.len()];
+    for (job, acc) in chunk_sums.into_iter().enumerate() {
+        let entry = &mut sums[job / chunks];
+        for (e, a) in entry.0.iter_mut().zip(acc.0) {
+            *e += a;
+        }
+        entry.1 += acc.1;
+        entry.2 += acc.2;
+    }
     let n = s.paths_per_object as f64;
     objects
         .iter()
@@ -356,57 +359,41 @@ pub fn render(
     let t = (0.5 * camera.fov_y_deg).to_radians().tan();
     let aspect = f64::from(width) / f64::from(height.max(1));
     let tracer = Tracer::new(scene);
-    let rows = Mutex::new(vec![Vec::new(); height as usize]);
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let y = next.fetch_add(1, Ordering::Relaxed);
-                if y >= height as usize {
-                    break;
+    let rows = parallel(height as usize, threads, |y| {
+        let mut rng = stream(seed, 1 << 41, y as u64);
+        (0..width)
+            .map(|x| {
+                let mut sum = [0.0f64; 3];
+                for _ in 0..paths_per_pixel {
+                    let nx = 2.0 * (f64::from(x) + rng.unit()) / f64::from(width) - 1.0;
+                    let ny = 2.0 * (y as f64 + rng.unit()) / f64::from(height) - 1.0;
+                    let dir = forward + right * (nx * t * aspect) - up * (ny * t);
+                    let ray = Ray::new(camera.eye, dir);
+                    let Some((h, q)) =
+                        tracer
+                            .bvh
+                            .closest_except(&ray, 0.0, f64::INFINITY, u32::MAX)
+                    else {
+                        continue;
+                    };
+                    let q = q as usize;
+                    if scene.polygons[q].normal.dot(dir) >= 0.0 {
+                        continue;
+                    }
+                    let b = tracer.radiosity(camera.eye + dir * h, q, &mut rng);
+                    for (s, v) in sum.iter_mut().zip(b) {
+                        *s += v;
+                    }
                 }
-                let mut rng = Rng::new(seed, 1 << 41, y as u64);
-                let row: Vec<[f32; 3]> = (0..width)
-                    .map(|x| {
-                        let mut sum = [0.0f64; 3];
-                        for _ in 0..paths_per_pixel {
-                            let nx = 2.0 * (f64::from(x) + rng.unit()) / f64::from(width) - 1.0;
-                            let ny = 2.0 * (y as f64 + rng.unit()) / f64::from(height) - 1.0;
-                            let dir = forward + right * (nx * t * aspect) - up * (ny * t);
-                            let ray = Ray::new(camera.eye, dir);
-                            let Some((h, q)) =
-                                tracer
-                                    .bvh
-                                    .closest_except(&ray, 0.0, f64::INFINITY, u32::MAX)
-                            else {
-                                continue;
-                            };
-                            let q = q as usize;
-                            if scene.polygons[q].normal.dot(dir) >= 0.0 {
-                                continue;
-                            }
-                            let b = tracer.radiosity(camera.eye + dir * h, q, &mut rng);
-                            for (s, v) in sum.iter_mut().zip(b) {
-                                *s += v;
-                            }
-                        }
-                        let n = f64::from(paths_per_pixel.max(1)) * PI;
-                        sum.map(|v| (v / n) as f32)
-                    })
-                    .collect();
-                rows.lock().unwrap_or_else(|e| e.into_inner())[y] = row;
-            });
-        }
+                let n = f64::from(paths_per_pixel.max(1)) * PI;
+                sum.map(|v| (v / n) as f32)
+            })
+            .collect::<Vec<[f32; 3]>>()
     });
     Ok(crate::render::Image {
         width,
         height,
-        radiance: rows
-            .into_inner()
-            .unwrap_or_else(|e| e.into_inner())
-            .into_iter()
-            .flatten()
-            .collect(),
+        radiance: rows.into_iter().flatten().collect(),
     })
 }
 
@@ -487,60 +474,40 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
     let jobs = scene.polygons.len() * per_polygon;
     let n = u64::from(s.paths.max(2));
     // Per patch: mean per channel and standard error of the mean per channel.
-    let results = Mutex::new(vec![([0.0f64; 3], [0.0f64; 3]); jobs]);
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let job = next.fetch_add(1, Ordering::Relaxed);
-                if job >= jobs {
-                    break;
-                }
-                let (p, pos) = (job / per_polygon, (job % per_polygon) as u32);
-                let poly = &scene.polygons[p];
-                let c = NodeId::from_position(s.level, pos).corners(poly);
-                let (t1, t2) = (
-                    0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length(),
-                    0.5 * (c[2] - c[0]).cross(c[3] - c[0]).length(),
-                );
-                let mut rng = Rng::new(s.seed, p as u64, u64::from(pos) | 1 << 40);
-                let (mut sum, mut sq) = ([0.0f64; 3], [0.0f64; 3]);
-                for _ in 0..n {
-                    let pick = rng.unit() * (t1 + t2);
-                    let tri = if pick < t1 || t2 <= 0.0 {
-                        Tri {
-                            a: c[0],
-                            e1: c[1] - c[0],
-                            e2: c[2] - c[0],
-                            polygon: p as u32,
-                        }
-                    } else {
-                        Tri {
-                            a: c[0],
-                            e1: c[2] - c[0],
-                            e2: c[3] - c[0],
-                            polygon: p as u32,
-                        }
-                    };
-                    let x = tri.point(rng.unit(), rng.unit());
-                    let b = tracer.radiosity(x, p, &mut rng);
-                    for k in 0..3 {
-                        sum[k] += b[k];
-                        sq[k] += b[k] * b[k];
-                    }
-                }
-                let nf = n as f64;
-                let mean = sum.map(|v| v / nf);
-                let mut se = [0.0; 3];
-                for k in 0..3 {
-                    let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0) * nf / (nf - 1.0);
-                    se[k] = (var / nf).sqrt();
-                }
-                results.lock().unwrap_or_else(|e| e.into_inner())[job] = (mean, se);
-            });
+    let results = parallel(jobs, threads, |job| {
+        let (p, pos) = (job / per_polygon, (job % per_polygon) as u32);
+        let c = NodeId::from_position(s.level, pos).corners(&scene.polygons[p]);
+        let halves = [[0, 1, 2], [0, 2, 3]].map(|[i, j, k]| Tri {
+            a: c[i],
+            e1: c[j] - c[i],
+            e2: c[k] - c[i],
+            polygon: p as u32,
+        });
+        let [t1, t2] = halves.map(|t| 0.5 * t.e1.cross(t.e2).length());
+        let mut rng = stream(s.seed, p as u64, u64::from(pos) | 1 << 40);
+        let (mut sum, mut sq) = ([0.0f64; 3], [0.0f64; 3]);
+        for _ in 0..n {
+            let pick = rng.unit() * (t1 + t2);
+            let tri = if pick < t1 || t2 <= 0.0 {
+                &halves[0]
+            } else {
+                &halves[1]
+            };
+            let x = tri.point(rng.unit(), rng.unit());
+            let b = tracer.radiosity(x, p, &mut rng);
+            for k in 0..3 {
+                sum[k] += b[k];
+                sq[k] += b[k] * b[k];
+            }
         }
+        let nf = n as f64;
+        let mean = sum.map(|v| v / nf);
+        let se: [f64; 3] = std::array::from_fn(|k| {
+            let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0) * nf / (nf - 1.0);
+            (var / nf).sqrt()
+        });
+        (mean, se)
     });
-    let results = results.into_inner().unwrap_or_else(|e| e.into_inner());
     let trace_time_s = t0.elapsed().as_secs_f64();
 
     // The own error: per patch the channel-averaged relative standard error, floored as
@@ -552,14 +519,7 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
     let mean3 = |b: &Rgb| (b[0] + b[1] + b[2]) / 3.0;
     let total_area: f64 = (0..jobs).map(area).sum();
     let weighted: f64 = (0..jobs).map(|j| area(j) * mean3(&results[j].0)).sum();
-    let (floor, threshold) = if total_area > 0.0 && weighted > 0.0 {
-        (
-            FLOOR_FRACTION * weighted / total_area,
-            LIT_FRACTION * weighted / total_area,
-        )
-    } else {
-        (f64::MIN_POSITIVE, 0.0)
-    };
+    let (floor, threshold) = super::floor_and_lit_threshold(total_area, weighted);
     let mut sums = [[0.0f64; 2]; 2];
     for (j, (mean, se)) in results.iter().enumerate() {
         let e = (0..3).map(|k| se[k] / mean[k].max(floor)).sum::<f64>() / 3.0;
@@ -621,6 +581,38 @@ mod tests {
         Polygon::new(&c, [rho; 3], [e; 3], object)
     }
 
+    /// The unit cube, every face emitting 1 and reflecting `rho`, each turned to look in.
+    fn closed_unit_cube(rho: f64) -> Scene {
+        let faces = [
+            [[0., 0., 0.], [0., 1., 0.], [1., 1., 0.], [1., 0., 0.]],
+            [[0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.]],
+            [[0., 0., 0.], [1., 0., 0.], [1., 0., 1.], [0., 0., 1.]],
+            [[0., 1., 0.], [0., 1., 1.], [1., 1., 1.], [1., 1., 0.]],
+            [[0., 0., 0.], [0., 0., 1.], [0., 1., 1.], [0., 1., 0.]],
+            [[1., 0., 0.], [1., 1., 0.], [1., 1., 1.], [1., 0., 1.]],
+        ];
+        let polygons: Vec<Polygon> = faces
+            .iter()
+            .map(|&c| {
+                let poly = quad(c, rho, 1.0, 0);
+                let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
+                if poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0 {
+                    poly
+                } else {
+                    quad([c[3], c[2], c[1], c[0]], rho, 1.0, 0)
+                }
+            })
+            .collect();
+        for poly in &polygons {
+            let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
+            assert!(
+                poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0,
+                "a face looks out"
+            );
+        }
+        Scene::from_polygons("cube", polygons, vec!["cube".into()])
+    }
+
     /// Two unit squares facing each other at distance 1: the lower emits 1 and reflects
     /// nothing, the upper reflects 1 and emits nothing. The upper's mean radiosity is the
     /// square-to-square form factor, 0.199825 (the closed form of parallel equal squares).
@@ -666,66 +658,7 @@ mod tests {
     #[test]
     fn closed_cube_is_the_geometric_series() {
         let rho = 0.8;
-        let p = |x: [f64; 3]| x;
-        let faces = [
-            [
-                p([0., 0., 0.]),
-                p([0., 1., 0.]),
-                p([1., 1., 0.]),
-                p([1., 0., 0.]),
-            ],
-            [
-                p([0., 0., 1.]),
-                p([1., 0., 1.]),
-                p([1., 1., 1.]),
-                p([0., 1., 1.]),
-            ],
-            [
-                p([0., 0., 0.]),
-                p([1., 0., 0.]),
-                p([1., 0., 1.]),
-                p([0., 0., 1.]),
-            ],
-            [
-                p([0., 1., 0.]),
-                p([0., 1., 1.]),
-                p([1., 1., 1.]),
-                p([1., 1., 0.]),
-            ],
-            [
-                p([0., 0., 0.]),
-                p([0., 0., 1.]),
-                p([0., 1., 1.]),
-                p([0., 1., 0.]),
-            ],
-            [
-                p([1., 0., 0.]),
-                p([1., 1., 0.]),
-                p([1., 1., 1.]),
-                p([1., 0., 1.]),
-            ],
-        ];
-        // Each face turned to look in.
-        let polygons: Vec<Polygon> = faces
-            .iter()
-            .map(|&c| {
-                let poly = quad(c, rho, 1.0, 0);
-                let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
-                if poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0 {
-                    poly
-                } else {
-                    quad([c[3], c[2], c[1], c[0]], rho, 1.0, 0)
-                }
-            })
-            .collect();
-        for poly in &polygons {
-            let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
-            assert!(
-                poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0,
-                "a face looks out"
-            );
-        }
-        let scene = Scene::from_polygons("cube", polygons, vec!["cube".into()]);
+        let scene = closed_unit_cube(rho);
         let means = object_means(&scene, &settings(200_000));
         let exact = 1.0 / (1.0 - rho);
         let got = means[0].mean[0];
@@ -742,58 +675,7 @@ mod tests {
     #[test]
     fn a_path_traced_image_inside_a_closed_cube_is_its_closed_form_radiance() {
         let rho = 0.5;
-        let p = |x: [f64; 3]| x;
-        let faces = [
-            [
-                p([0., 0., 0.]),
-                p([0., 1., 0.]),
-                p([1., 1., 0.]),
-                p([1., 0., 0.]),
-            ],
-            [
-                p([0., 0., 1.]),
-                p([1., 0., 1.]),
-                p([1., 1., 1.]),
-                p([0., 1., 1.]),
-            ],
-            [
-                p([0., 0., 0.]),
-                p([1., 0., 0.]),
-                p([1., 0., 1.]),
-                p([0., 0., 1.]),
-            ],
-            [
-                p([0., 1., 0.]),
-                p([0., 1., 1.]),
-                p([1., 1., 1.]),
-                p([1., 1., 0.]),
-            ],
-            [
-                p([0., 0., 0.]),
-                p([0., 0., 1.]),
-                p([0., 1., 1.]),
-                p([0., 1., 0.]),
-            ],
-            [
-                p([1., 0., 0.]),
-                p([1., 1., 0.]),
-                p([1., 1., 1.]),
-                p([1., 0., 1.]),
-            ],
-        ];
-        let polygons: Vec<Polygon> = faces
-            .iter()
-            .map(|&c| {
-                let poly = quad(c, rho, 1.0, 0);
-                let centre = poly.corners.iter().sum::<DVec3>() / 4.0;
-                if poly.normal.dot(DVec3::splat(0.5) - centre) > 0.0 {
-                    poly
-                } else {
-                    quad([c[3], c[2], c[1], c[0]], rho, 1.0, 0)
-                }
-            })
-            .collect();
-        let scene = Scene::from_polygons("cube", polygons, vec!["cube".into()]);
+        let scene = closed_unit_cube(rho);
         let camera = crate::scene::Camera {
             eye: DVec3::new(0.5, 0.4, 0.3),
             target: DVec3::new(1.0, 1.0, 0.8),

@@ -103,13 +103,18 @@ pub fn rays_per_pair(grid: u32, k: u32) -> u32 {
 const BOUNDARY_INSET: f64 = 1e-6;
 
 /// splitmix64: a small, good, seedable generator; one stream per (set, receiver, shooter), so
-/// the matrix does not depend on the thread count.
-struct SplitMix(u64);
+/// the matrix does not depend on the thread count (the path tracer keys its streams alike).
+pub(super) struct SplitMix(u64);
 
 impl SplitMix {
     fn new(seed: u64, set: u64, j: u64, i: u64) -> SplitMix {
+        SplitMix::from_keys(seed, &[set, j, i])
+    }
+
+    /// The stream of `seed` and `keys`.
+    pub(super) fn from_keys(seed: u64, keys: &[u64]) -> SplitMix {
         let mut s = SplitMix(seed);
-        for v in [set, j, i] {
+        for &v in keys {
             // Each input goes through the full mix, so nearby tuples give unrelated streams.
             s.0 = s.next() ^ v;
         }
@@ -117,7 +122,7 @@ impl SplitMix {
         s
     }
 
-    fn next(&mut self) -> u64 {
+    pub(super) fn next(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -126,7 +131,7 @@ impl SplitMix {
     }
 
     /// Uniform in `[0, 1)`.
-    fn unit(&mut self) -> f64 {
+    pub(super) fn unit(&mut self) -> f64 {
         (self.next() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 }
