@@ -860,13 +860,7 @@ impl Hierarchy {
     /// Per object of `scene`: name, area and area-weighted mean leaf radiosity. Call
     /// `push_pull_all` first.
     pub fn object_means(&self, scene: &Scene) -> Vec<(String, f64, Rgb)> {
-        let n = scene
-            .polygons
-            .iter()
-            .map(|p| p.object + 1)
-            .max()
-            .unwrap_or(0)
-            .max(scene.objects.len());
+        let n = scene.object_count();
         let mut acc = vec![(0.0, [0.0; 3]); n];
         for (p, poly) in scene.polygons.iter().enumerate().take(self.polygon_count()) {
             let (lo, hi) = (self.offset[p], self.offset[p + 1]);

@@ -324,14 +324,7 @@ pub fn compare(
         }
     }
     let (floor, _) = floor_and_lit_threshold(total_area, mean);
-    let objects = scene.objects.len().max(
-        scene
-            .polygons
-            .iter()
-            .map(|p| p.object + 1)
-            .max()
-            .unwrap_or(0),
-    );
+    let objects = scene.object_count();
     let mut per_object = vec![([0.0; 3], [0.0; 3], 0.0); objects];
     let (mut sq, mut max) = (0.0, 0.0f64);
     for (p, poly) in scene.polygons.iter().enumerate() {

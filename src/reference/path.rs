@@ -270,14 +270,7 @@ impl<'a> Tracer<'a> {
 /// Every object's mean radiosity (objects of no area left out), in the scene's order.
 pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
     let tracer = Tracer::new(scene);
-    let objects: Vec<(usize, Sampler)> = (0..scene.objects.len().max(
-        scene
-            .polygons
-            .iter()
-            .map(|p| p.object + 1)
-            .max()
-            .unwrap_or(0),
-    ))
+    let objects: Vec<(usize, Sampler)> = (0..scene.object_count())
         .map(|o| {
             (
                 o,

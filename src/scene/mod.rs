@@ -273,6 +273,17 @@ impl Scene {
         }
     }
 
+    /// Objects to report: the named ones, or more where a polygon (built in code) names a
+    /// higher index.
+    pub fn object_count(&self) -> usize {
+        self.polygons
+            .iter()
+            .map(|p| p.object + 1)
+            .max()
+            .unwrap_or(0)
+            .max(self.objects.len())
+    }
+
     /// Axis-aligned bounds `(min, max)` of all corners.
     pub fn bounds(&self) -> (DVec3, DVec3) {
         let mut lo = DVec3::splat(f64::INFINITY);
