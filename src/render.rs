@@ -95,6 +95,14 @@ pub fn default_camera(scene: &Scene) -> Camera {
     }
 }
 
+/// The camera a view of `scene` uses: `camera` when given, else the scene's `.camera` file's,
+/// else [`default_camera`].
+pub fn camera_for(scene: &Scene, camera: Option<Camera>) -> Camera {
+    camera
+        .or(scene.camera)
+        .unwrap_or_else(|| default_camera(scene))
+}
+
 /// The camera's orthonormal frame `(right, up, forward)`, after checking it.
 pub fn camera_frame(c: &Camera) -> Result<(DVec3, DVec3, DVec3)> {
     let finite =
@@ -210,10 +218,7 @@ impl Renderer {
                 ));
             }
         }
-        let camera = s
-            .camera
-            .or(scene.camera)
-            .unwrap_or_else(|| default_camera(scene));
+        let camera = camera_for(scene, s.camera);
         let (lo, hi) = scene.bounds();
         let origin = if lo.is_finite() && hi.is_finite() {
             0.5 * (lo + hi)

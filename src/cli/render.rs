@@ -386,7 +386,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
                     args.image.height
                 );
             }
-            Some(img)
+            Some((p, img))
         }
         None => None,
     };
@@ -400,12 +400,12 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     } else {
         render_solved(args, cameras.as_deref())?;
     }
-    if let Some(theirs) = compare_with {
+    if let Some((path, theirs)) = compare_with {
         let ours = read_exr(&args.output)?;
         let c = miprad::reference::path::compare_images(&ours, &theirs, 8).ok_or_else(|| {
             anyhow!(
                 "--compare {}: {}x{} against {}x{}, or no 8 x 8 block both lit and free of a light",
-                args.compare.as_deref().unwrap_or(Path::new("")).display(),
+                path.display(),
                 ours.width,
                 ours.height,
                 theirs.width,
@@ -415,7 +415,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
         println!(
             "compared with {} over {} blocks of 8 x 8 ({} with a light or dark left out): RMS \
              relative difference of luminance {:.2} %, mean {:+.2} %, mean luminance ratio {:.4}",
-            args.compare.as_deref().unwrap_or(Path::new("")).display(),
+            path.display(),
             c.blocks,
             c.left_out,
             100.0 * c.rms,
@@ -429,12 +429,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
 /// `--path-traced`: the view by the CPU path tracer, written to the output.
 fn render_path_traced(args: &RenderArgs, paths: u32) -> Result<()> {
     let (scene, _) = args.solve.load(&args.scene)?;
-    let camera = args
-        .image
-        .render_settings()
-        .camera
-        .or(scene.camera)
-        .unwrap_or_else(|| miprad::render::default_camera(&scene));
+    let camera = miprad::render::camera_for(&scene, args.image.render_settings().camera);
     let t = std::time::Instant::now();
     let img = miprad::reference::path::render(
         &scene,
