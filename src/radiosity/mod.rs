@@ -22,3 +22,4 @@ pub mod decode;
 pub mod fake;
 pub mod report;
 pub mod solver;
+pub mod spread;

@@ -8,7 +8,8 @@ use crate::radiosity::cull::Culling;
 use crate::radiosity::decode::{DecodeStats, Decoder, Link, Variant};
 use crate::radiosity::formfactor::AcosMode;
 use crate::radiosity::hemicube::{Hemicube, Shot};
-use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings};
+use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings, Shooter};
+use crate::radiosity::spread::{self, ShooterParts};
 use crate::scene::{Rgb, Scene};
 use std::time::Instant;
 
@@ -132,7 +133,12 @@ impl SolveSettings {
     /// Default mip LOD bias (see [`SolveSettings::for_scene`]).
     pub const DEFAULT_LOD_BIAS: f32 = 0.5;
     /// With no stop given: stop when the estimated error is this fraction of the total power.
-    pub const DEFAULT_TOLERANCE: f64 = 0.01;
+    /// The estimate bounds what the solve still has to move, not where: what is left unshot
+    /// sits in the nodes not yet shot, and their near receivers (a block's foot on the floor)
+    /// miss most of it, which the ambient term spreads evenly. On the Cornell box the lit RMS
+    /// error against a path tracer was 4.5 % at 1 %, 3.2 % at 0.5 %, 2.2 % at 0.4 % and 0.3 %
+    /// (docs/results.md), so the default is 0.4 %.
+    pub const DEFAULT_TOLERANCE: f64 = 0.004;
     /// Without `shots`: stop after this many shots all the same, with a warning.
     pub const DEFAULT_SHOT_CAP: usize = 100_000;
 
@@ -285,6 +291,10 @@ pub struct Solver<'s, H: Hemicube> {
     links: Vec<Link>,
     /// The node area of each of `links` (reused between shots).
     link_areas: Vec<f64>,
+    /// Per link, what its delivery is multiplied by per channel ([`spread`]), and its
+    /// `area * form factor` for the normalisation (reused between shots).
+    link_weights: Vec<Rgb>,
+    link_af: Vec<f64>,
     reference_power: Option<f64>,
     emitted: f64,
     /// Area-weighted mean reflectance and total area, for the ambient estimate.
@@ -351,6 +361,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             hemicube,
             links: Vec::new(),
             link_areas: Vec::new(),
+            link_weights: Vec::new(),
+            link_af: Vec::new(),
             reference_power: None,
             emitted,
             times: StageTimes::default(),
@@ -580,6 +592,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // acceleration shoots ahead ([`Acceleration`]); the shooter keeps minus that.
         let mut db = shooter.unshot;
         let mut residual = [0.0; 3];
+        // The part of `db` sent uniformly over the node whatever its unshot radiosity's
+        // distribution (an overshoot's ambient share).
+        let mut uniform_extra = [0.0; 3];
         let omega = self.relaxation();
         // The scene's unshot power (O(polygons)), only for a shot that overshoots.
         let mut unshot: Option<Rgb> = None;
@@ -607,7 +622,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 // interreflection that would come back is sent at once.
                 let u = unshot.get_or_insert_with(|| self.hierarchy.unshot_power())[k];
                 let ambient = u / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
-                rho_i[k] * ambient.max(0.0)
+                uniform_extra[k] = rho_i[k] * ambient.max(0.0);
+                uniform_extra[k]
             };
             db[k] += extra;
             residual[k] = -extra;
@@ -660,9 +676,11 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         } else {
             1.0 - covered
         };
+        self.weigh_near_links(&shooter, db, uniform_extra);
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
-        for (link, &a) in self.links.iter().zip(&self.link_areas) {
+        let mut capped = 0.0;
+        for (i, (link, &a)) in self.links.iter().zip(&self.link_areas).enumerate() {
             let rho = self.scene.polygons[link.polygon].reflectance;
             if rho == [0.0; 3] {
                 // Absorbed: counted as received, nothing to update.
@@ -678,12 +696,23 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             if link.form_factor <= 0.0 {
                 continue;
             }
-            let f = link.form_factor * scale;
+            // With closure no receiver takes more than a whole hemisphere of the shooter
+            // (`F <= 1`): the scale can ask for more where the pixels see a near receiver that
+            // its links undervalue (a bookcase's back 5 cm from a wall); the excess leaves the
+            // scene as the rest of the closure's deficit does.
+            let scaled = link.form_factor * scale;
+            let f = if self.settings.closure {
+                scaled.min(1.0)
+            } else {
+                scaled
+            };
+            capped += a * (scaled - f);
             received_ff += a * f;
             for k in 0..3 {
                 returned[k] += rho[k] * a * f;
             }
-            let d = [rho[0] * db[0] * f, rho[1] * db[1] * f, rho[2] * db[2] * f];
+            let w = self.link_weights.get(i).copied().unwrap_or([1.0; 3]);
+            let d: Rgb = std::array::from_fn(|k| rho[k] * db[k] * w[k] * f);
             self.hierarchy.add_unpushed(link.polygon, link.node, d);
         }
         for k in 0..3 {
@@ -692,6 +721,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         }
         let sent: Rgb = std::array::from_fn(|k| a_s * db[k]);
         let received: Rgb = std::array::from_fn(|k| received_ff * db[k]);
+        let escaped_fraction = escaped_fraction + capped / a_s;
         let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
@@ -729,6 +759,56 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         };
         self.history.push(record);
         Ok(self.history.last())
+    }
+
+    /// Fills `link_weights` for this shot's links ([`spread`]), or leaves it empty when no link
+    /// is weighted: with power-centroid shots on, the links near a node whose unshot radiosity
+    /// varies take it where it lies, and every link is then scaled so the shot delivers what
+    /// its unweighted links would. `db` is what the shot sends, of which `uniform_extra` is sent
+    /// uniformly (an overshoot's share), so only the rest is weighted.
+    fn weigh_near_links(&mut self, shooter: &Shooter, db: Rgb, uniform_extra: Rgb) {
+        self.link_weights.clear();
+        if !self.settings.power_centroid {
+            return;
+        }
+        let poly = &self.scene.polygons[shooter.polygon];
+        let Some(parts) = ShooterParts::of(&self.hierarchy, poly, shooter.polygon, shooter.node)
+        else {
+            return;
+        };
+        self.link_af.clear();
+        let mut any = false;
+        for (link, &a) in self.links.iter().zip(&self.link_areas) {
+            let receiver = &self.scene.polygons[link.polygon];
+            let delivers = receiver.reflectance != [0.0; 3] && link.form_factor > 0.0;
+            let w = if delivers {
+                parts.weight(link.node.centre(receiver), receiver.normal)
+            } else {
+                None
+            };
+            any |= w.is_some();
+            self.link_weights.push(w.unwrap_or([1.0; 3]));
+            self.link_af
+                .push(if delivers { a * link.form_factor } else { 0.0 });
+        }
+        if !any {
+            self.link_weights.clear();
+            return;
+        }
+        spread::normalise(&mut self.link_weights, &self.link_af);
+        // Only the part of `db` that follows the node's distribution is weighted.
+        let share: Rgb = std::array::from_fn(|k| {
+            if db[k] != 0.0 {
+                (db[k] - uniform_extra[k]) / db[k]
+            } else {
+                0.0
+            }
+        });
+        for w in &mut self.link_weights {
+            for k in 0..3 {
+                w[k] = 1.0 + share[k] * (w[k] - 1.0);
+            }
+        }
     }
 
     /// Shoots until a stop condition holds, calling `progress` after each shot.

@@ -1,0 +1,371 @@
+//! Near links take the shooter's unshot radiosity where it lies, not as its node's mean.
+//!
+//! A shot sends its node's mean unshot radiosity `u_s` and values each link at the analytic
+//! factor to the whole node, `u_s * F(x -> node)`: right when `u_s` is uniform, or when the
+//! receiver is far enough that every part of the node counts by its area. A receiver close to
+//! a node whose radiosity varies across it sees the near parts weighted far above their area.
+//! The case that matters: a floor node straddling the foot of a block, half of it dark under
+//! the block. The block's lowest row sees only the lit half (the rest lies behind its tangent
+//! plane), but the uniform value dilutes it by the dark half: those rows came out 13 % dark
+//! on the Cornell box.
+//!
+//! With the node's parts `d` (its descendants a few levels down, area `a_d`, unshot `u_d`), a
+//! receiver at `x` takes, per channel, the weight
+//!
+//!     w(x) = sum_d u_d F(x -> d) / (u_s * sum_d F(x -> d))
+//!
+//! times what the uniform shot gives it: the exact transfer from the parts, with the node's
+//! visibility. Far receivers have `w` near 1, so only those within [`NEAR_SIZES`] of the node's
+//! size are weighted, and the solver then scales every link of the shot so that it delivers
+//! what it did before: the shot's power and its closure stay exact, the near receivers get
+//! their share and the far ones give it up. Pure geometry on the `f64` form factor; the
+//! solver applies it (docs/method.md, section 1.7).
+
+use super::formfactor::point_to_polygon;
+use super::hierarchy::Hierarchy;
+use super::node::NodeId;
+use crate::scene::{Polygon, Rgb};
+use glam::DVec3;
+
+/// Levels below the shooter node the parts are taken at (16 parts), or the polygon's leaves.
+pub const PART_LEVELS: u8 = 2;
+
+/// Receivers whose centre lies within this many of the node's diagonals of its centre are
+/// weighted; farther ones have a weight within a few percent of 1.
+pub const NEAR_SIZES: f64 = 2.0;
+
+/// A channel is weighted only when some part's unshot radiosity differs from the node's mean
+/// by more than this fraction of it: every weight then lies within it of 1, below what the
+/// weighting is for (a straddling node's parts differ by their whole value).
+pub const UNIFORM: f64 = 0.05;
+
+/// Distance, in part diagonals, beyond which a part's factor is taken as a differential
+/// area's.
+pub const FAR_DIAGONALS: f64 = 2.0;
+
+/// One part of a shooter node.
+#[derive(Clone, Copy, Debug)]
+struct Part {
+    corners: [DVec3; 4],
+    unshot: Rgb,
+    centre: DVec3,
+    /// `area / pi`.
+    area_pi: f64,
+    /// Squared distance beyond which the part counts as a differential area.
+    far2: f64,
+}
+
+impl Part {
+    fn new(corners: [DVec3; 4], unshot: Rgb) -> Part {
+        let area = 0.5
+            * (corners[2] - corners[0])
+                .cross(corners[3] - corners[1])
+                .length();
+        let diagonal2 = (corners[2] - corners[0])
+            .length_squared()
+            .max((corners[3] - corners[1]).length_squared());
+        Part {
+            corners,
+            unshot,
+            centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
+            area_pi: area / std::f64::consts::PI,
+            far2: (FAR_DIAGONALS * FAR_DIAGONALS) * diagonal2,
+        }
+    }
+
+    /// `F(dA_x -> part)`: the exact polygon factor near the part, the differential-area one
+    /// `cos_r cos_s A / (pi r^2)` beyond [`FAR_DIAGONALS`] (within 4-7 % there, falling as
+    /// `1 / r^2`; the weight is a ratio of such sums, whose common bias cancels). `normal` is
+    /// the shooter's.
+    fn form_factor(&self, x: DVec3, n: DVec3, normal: DVec3) -> f64 {
+        let v = self.centre - x;
+        let r2 = v.length_squared();
+        if r2 <= self.far2 {
+            return point_to_polygon(x, n, &self.corners).max(0.0);
+        }
+        let (cos_r, cos_s) = (n.dot(v), -normal.dot(v));
+        if cos_r <= 0.0 || cos_s <= 0.0 {
+            return 0.0;
+        }
+        cos_r * cos_s * self.area_pi / (r2 * r2)
+    }
+}
+
+/// The parts of one shot's node, and per channel whether that channel is weighted.
+#[derive(Clone, Debug)]
+pub struct ShooterParts {
+    parts: Vec<Part>,
+    mean: Rgb,
+    /// Weighted channels: the node's mean is positive and no part is negative (an overshoot's
+    /// debt), so the weight is a mean of non-negative ratios.
+    channels: [bool; 3],
+    centre: DVec3,
+    normal: DVec3,
+    /// Squared distance under which a receiver is near.
+    near2: f64,
+}
+
+impl ShooterParts {
+    /// The parts of `node` of polygon `p` from the pushed-and-pulled `hierarchy`. `None` when
+    /// weighting cannot change anything: a leaf, or no channel whose parts differ by more than
+    /// [`UNIFORM`].
+    pub fn of(hierarchy: &Hierarchy, poly: &Polygon, p: usize, node: NodeId) -> Option<Self> {
+        let level = (node.level + PART_LEVELS).min(hierarchy.depth(p));
+        if level == node.level {
+            return None;
+        }
+        let s = level - node.level;
+        let side = 1u32 << s;
+        let mut parts: Vec<Part> = Vec::with_capacity((side * side) as usize);
+        let mut channels = [true; 3];
+        for dy in 0..side {
+            for dx in 0..side {
+                let d = NodeId::new(level, (node.x << s) + dx, (node.y << s) + dy);
+                let unshot = hierarchy.unshot(p, d);
+                for k in 0..3 {
+                    channels[k] &= unshot[k] >= 0.0;
+                }
+                parts.push(Part::new(d.corners(poly), unshot));
+            }
+        }
+        let mean = hierarchy.unshot(p, node);
+        for k in 0..3 {
+            channels[k] &= mean[k] > 0.0;
+            // A channel whose parts all lie within UNIFORM of the mean moves no weight by more.
+            let spread = parts
+                .iter()
+                .map(|d| (d.unshot[k] - mean[k]).abs())
+                .fold(0.0, f64::max);
+            channels[k] &= spread > UNIFORM * mean[k];
+        }
+        if channels == [false; 3] {
+            return None;
+        }
+        if s == 2 {
+            parts = merge_uniform_quarters(hierarchy, poly, p, node, &parts, mean, channels);
+        }
+        let c = node.corners(poly);
+        let diagonal = (c[2] - c[0]).length().max((c[3] - c[1]).length());
+        Some(ShooterParts {
+            parts,
+            mean,
+            channels,
+            centre: node.centre(poly),
+            normal: poly.normal,
+            near2: (NEAR_SIZES * diagonal).powi(2),
+        })
+    }
+
+    /// Per channel, the weight of a receiver at `x` with unit normal `n` (the module doc);
+    /// `None` when it is not near, or sees none of the node in front of its tangent plane.
+    pub fn weight(&self, x: DVec3, n: DVec3) -> Option<Rgb> {
+        if (x - self.centre).length_squared() > self.near2 {
+            return None;
+        }
+        let mut total = 0.0;
+        let mut sum = [0.0; 3];
+        for part in &self.parts {
+            let f = part.form_factor(x, n, self.normal);
+            total += f;
+            for (s, u) in sum.iter_mut().zip(part.unshot) {
+                *s += u * f;
+            }
+        }
+        if total <= 0.0 {
+            return None;
+        }
+        Some(std::array::from_fn(|k| {
+            if self.channels[k] {
+                sum[k] / (self.mean[k] * total)
+            } else {
+                1.0
+            }
+        }))
+    }
+}
+
+/// The 16 parts of a node two levels down (row-major, 4 x 4), with each quarter whose four
+/// parts lie within [`UNIFORM`] of the node's mean of each other taken as one part: the same
+/// weights to that tolerance at a quarter of the cost where the node varies along a line.
+fn merge_uniform_quarters(
+    hierarchy: &Hierarchy,
+    poly: &Polygon,
+    p: usize,
+    node: NodeId,
+    parts: &[Part],
+    mean: Rgb,
+    channels: [bool; 3],
+) -> Vec<Part> {
+    let mut out = Vec::with_capacity(parts.len());
+    for child in node.children() {
+        let (qx, qy) = (child.x - 2 * node.x, child.y - 2 * node.y);
+        let own = [(0, 0), (1, 0), (0, 1), (1, 1)]
+            .map(|(dx, dy)| parts[((2 * qy + dy) * 4 + 2 * qx + dx) as usize]);
+        let uniform = (0..3).all(|k| {
+            !channels[k] || {
+                let (lo, hi) = own
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                        (lo.min(d.unshot[k]), hi.max(d.unshot[k]))
+                    });
+                hi - lo <= UNIFORM * mean[k]
+            }
+        });
+        if uniform {
+            out.push(Part::new(child.corners(poly), hierarchy.unshot(p, child)));
+        } else {
+            out.extend(own);
+        }
+    }
+    out
+}
+
+/// Scales `weights` (one per delivering link, per channel) so that `sum a f w` equals
+/// `sum a f` in every channel: the shot delivers what its unweighted links would. `af[i]` is
+/// link `i`'s `area * form factor`.
+pub fn normalise(weights: &mut [Rgb], af: &[f64]) {
+    for k in 0..3 {
+        let (mut plain, mut weighted) = (0.0, 0.0);
+        for (w, &a) in weights.iter().zip(af) {
+            plain += a;
+            weighted += a * w[k];
+        }
+        if weighted > 0.0 && plain > 0.0 {
+            let s = plain / weighted;
+            for w in weights.iter_mut() {
+                w[k] *= s;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::radiosity::hierarchy::HierarchySettings;
+    use crate::scene::Scene;
+
+    fn v(x: f64, y: f64, z: f64) -> DVec3 {
+        DVec3::new(x, y, z)
+    }
+
+    /// A unit emitter in z = 0 facing +z, depth 3 (8 x 8 leaves).
+    fn emitter() -> (Scene, Hierarchy) {
+        let square = Polygon::new(
+            &[
+                v(0.0, 0.0, 0.0),
+                v(1.0, 0.0, 0.0),
+                v(1.0, 1.0, 0.0),
+                v(0.0, 1.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            0,
+        );
+        let scene = Scene::from_polygons("square", vec![square], vec!["s".into()]);
+        let s = HierarchySettings {
+            patch_size: 1.0 / 8.0,
+            max_level: 10,
+            shooter_size: 0.0,
+            min_power_fraction: 0.0,
+            strong_fraction: 0.0,
+            near_fraction: 0.0,
+            leave_out: true,
+            max_aspect: 0.0,
+        };
+        let h = Hierarchy::new(&scene, &s).unwrap();
+        assert_eq!(h.depth(0), 3);
+        (scene, h)
+    }
+
+    /// The root with its half `u > 0.5` shot (dark), the other half at the emission.
+    fn half_dark() -> (Scene, Hierarchy) {
+        let (scene, mut h) = emitter();
+        for y in 0..2 {
+            h.mark_shot(0, NodeId::new(1, 1, y));
+        }
+        (scene, h)
+    }
+
+    #[test]
+    fn a_uniform_node_and_a_leaf_are_not_weighted() {
+        let (scene, h) = emitter();
+        let poly = &scene.polygons[0];
+        assert!(ShooterParts::of(&h, poly, 0, NodeId::ROOT).is_none());
+        assert!(ShooterParts::of(&h, poly, 0, NodeId::new(3, 2, 5)).is_none());
+        let (scene, h) = half_dark();
+        assert!(ShooterParts::of(&h, &scene.polygons[0], 0, NodeId::ROOT).is_some());
+    }
+
+    /// A receiver close above the lit half takes the exact transfer from the parts: the
+    /// weight times the node's mean and its whole factor is the sum over the lit parts'
+    /// factors (the `f64` polygon factor, independently summed here). Above the dark half it
+    /// takes almost nothing, and far above the middle the weight is 1.
+    #[test]
+    fn near_receivers_take_the_parts_transfer() {
+        let (scene, h) = half_dark();
+        let poly = &scene.polygons[0];
+        let parts = ShooterParts::of(&h, poly, 0, NodeId::ROOT).unwrap();
+        let mean = h.unshot(0, NodeId::ROOT)[0];
+        assert!((mean - 0.5).abs() < 1e-12, "{mean}");
+        let down = v(0.0, 0.0, -1.0);
+        // 0.1 above the lit half (u < 0.5) facing down: within two part diagonals of the
+        // nearest parts, so every part near it is valued by the polygon factor.
+        let x = v(0.25, 0.5, 0.1);
+        let whole = point_to_polygon(x, down, &NodeId::ROOT.corners(poly));
+        let lit: f64 = (0..2)
+            .map(|y| point_to_polygon(x, down, &NodeId::new(1, 0, y).corners(poly)))
+            .sum();
+        let w = parts.weight(x, down).unwrap();
+        let got = w[0] * mean * whole;
+        let want = 1.0 * lit;
+        assert!((got / want - 1.0).abs() < 5e-3, "{got} against {want}");
+        assert!(w[0] > 1.5, "{w:?}");
+        // Above the dark half: the lit half is seen at a grazing angle only.
+        let w = parts.weight(v(0.75, 0.5, 0.1), down).unwrap();
+        assert!(w[0] < 0.5, "{w:?}");
+        // Above the middle, symmetric: weight 1.
+        let w = parts.weight(v(0.5, 0.5, 0.3), down).unwrap();
+        assert!((w[0] - 1.0).abs() < 1e-9, "{w:?}");
+        // Beyond two diagonals: not near.
+        assert!(parts.weight(v(0.25, 0.5, 3.0), down).is_none());
+        // Behind the node's plane: it sees nothing of it.
+        assert!(parts.weight(v(0.25, 0.5, -0.1), down).is_none());
+    }
+
+    /// The far parts' differential-area factor against the polygon factor: within 8 % where
+    /// it takes over (measured 4.2 % along the normal, 6.7 % at 72 degrees), falling as
+    /// `1 / r^2` beyond.
+    #[test]
+    fn far_parts_are_differential_areas_within_eight_percent() {
+        let (scene, h) = half_dark();
+        let poly = &scene.polygons[0];
+        let d = NodeId::new(2, 0, 0);
+        let part = Part::new(d.corners(poly), h.unshot(0, d));
+        let diagonal = (part.corners[2] - part.corners[0]).length();
+        let down = v(0.0, 0.0, -1.0);
+        for (dx, dz) in [(0.0, 1.0), (0.6, 0.8), (0.9, 0.3)] {
+            let error = |diagonals: f64| {
+                let x = part.centre + v(dx, 0.0, dz).normalize() * (diagonals * diagonal);
+                let exact = point_to_polygon(x, down, &part.corners);
+                part.form_factor(x, down, poly.normal) / exact - 1.0
+            };
+            let (near, far) = (error(FAR_DIAGONALS * 1.0001), error(2.0 * FAR_DIAGONALS));
+            assert!(near.abs() < 0.08, "{near}");
+            assert!(far.abs() < 0.3 * near.abs() + 1e-3, "{far} against {near}");
+        }
+    }
+
+    #[test]
+    fn normalised_weights_deliver_what_the_plain_links_do() {
+        let mut w = vec![[2.0, 1.0, 0.5], [1.0, 1.0, 1.0], [0.25, 3.0, 1.0]];
+        let af = [0.1, 0.7, 0.2];
+        normalise(&mut w, &af);
+        for k in 0..3 {
+            let delivered: f64 = w.iter().zip(&af).map(|(w, a)| a * w[k]).sum();
+            assert!((delivered - 1.0).abs() < 1e-12, "channel {k}: {delivered}");
+        }
+        // The ratios between links stay.
+        assert!((w[0][0] / w[1][0] - 2.0).abs() < 1e-12);
+    }
+}
