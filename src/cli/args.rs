@@ -126,7 +126,7 @@ pub(crate) struct SolveArgs {
     /// No energy closure: each shot's form factors as computed, losing what no pixel links, and no link for nodes between pixel centres (the paper's method).
     #[arg(long)]
     pub no_closure: bool,
-    /// Shoot from each node's centre (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket.
+    /// Shoot from each node's centre with its mean radiosity (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket, with the links near the node weighted by where that power lies (a block's foot gets the lit floor beside it, not the floor's mean with the part under the block).
     #[arg(long)]
     pub centre_shots: bool,
     /// Run everything, leaving nothing out (for comparison with the default).

@@ -46,7 +46,9 @@ pub struct SolveSettings {
     /// Shoot from where the node's unshot power lies ([`Hierarchy::power_centroid`]) rather
     /// than from its centre: a node partly hidden (under a block, around a lamp hanging just
     /// below it) then sees the scene from its lit part instead of from inside the pocket,
-    /// where its energy would be lost. Off (`--centre-shots`) reproduces the paper's method.
+    /// where its energy would be lost. With it, the links near the node take its unshot
+    /// radiosity where it lies ([`spread`]). Off (`--centre-shots`) reproduces the paper's
+    /// method.
     pub power_centroid: bool,
 }
 

@@ -310,12 +310,13 @@ fn the_stop_rules_stop_when_they_say() {
     // Both: whichever comes first.
     assert_eq!(shots_run(0.5, Some(10), Some(0.1)), 4);
     assert_eq!(shots_run(0.5, Some(2), Some(0.1)), 2);
-    // Neither: the estimated error |U| / (1 - mu) / T at most 1 %, with mu = rho and, after n
-    // shots, U = rho^n and T = (1 - rho^(n+1)) / (1 - rho): rho^n / (1 - rho^(n+1)) <= 0.01,
-    // i.e. rho^n <= 0.01 / (1 + 0.01 rho). rho = 1/2: 2^-n <= 0.00995, n = 7.
-    assert_eq!(shots_run(0.5, None, None), 7);
-    // rho = 0.998: n >= ln(0.01 / 1.00998) / ln(0.998) = 2305.3, so 2,306 shots.
-    assert_eq!(shots_run(0.998, None, None), 2306);
+    // Neither: the estimated error |U| / (1 - mu) / T at most 0.4 %, with mu = rho and, after
+    // n shots, U = rho^n and T = (1 - rho^(n+1)) / (1 - rho): rho^n / (1 - rho^(n+1)) <= t,
+    // i.e. rho^n <= t / (1 + t rho), t = 0.004. rho = 1/2: 2^-n <= 0.003992, n = 8.
+    assert_eq!(SolveSettings::DEFAULT_TOLERANCE, 0.004);
+    assert_eq!(shots_run(0.5, None, None), 8);
+    // rho = 0.998: n >= ln(0.004 / 1.003992) / ln(0.998) = 2759.96, so 2,760 shots.
+    assert_eq!(shots_run(0.998, None, None), 2760);
     // `until` alone has no 2,000-shot limit: 0.998^n <= 0.01 first at
     // n = ceil(ln 0.01 / ln 0.998) = ceil(2300.3) = 2301.
     assert_eq!(shots_run(0.998, None, Some(0.01)), 2301);

@@ -12,7 +12,9 @@
 //! With the node's parts `d` (its descendants a few levels down, area `a_d`, unshot `u_d`), a
 //! receiver at `x` takes, per channel, the weight
 //!
-//!     w(x) = sum_d u_d F(x -> d) / (u_s * sum_d F(x -> d))
+//! ```text
+//! w(x) = sum_d u_d F(x -> d) / (u_s * sum_d F(x -> d))
+//! ```
 //!
 //! times what the uniform shot gives it: the exact transfer from the parts, with the node's
 //! visibility. Far receivers have `w` near 1, so only those within [`NEAR_SIZES`] of the node's
