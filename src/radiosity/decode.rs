@@ -112,6 +112,9 @@ pub struct DecodeStats {
     pub links_by_level: [usize; LINK_LEVELS],
 }
 
+/// A polygon's root expected to cover fewer pixels than this takes its pixel-counted factor.
+pub const SUB_PIXEL: f64 = 2.0;
+
 /// Levels a link can be at: 0 to [`crate::radiosity::node::MAX_LEVEL`].
 pub const LINK_LEVELS: usize = crate::radiosity::node::MAX_LEVEL as usize + 1;
 
@@ -132,6 +135,8 @@ pub struct Decoder {
     /// Stamped on every ancestor of a seen node.
     cover_stamp: Vec<u32>,
     pixel_sum: Vec<f64>,
+    /// Pixels per seen node, beside their sum.
+    pixel_count: Vec<u32>,
     analytic: Vec<f32>,
     seen: Vec<(usize, NodeId, usize)>,
     /// Stamped on the gaps: seen by their neighbours' pixels, not their own.
@@ -152,6 +157,7 @@ impl Decoder {
             seen_stamp: try_vec(n, 0, "decode scratch")?,
             cover_stamp: try_vec(n, 0, "decode scratch")?,
             pixel_sum: try_vec(n, 0.0, "decode scratch")?,
+            pixel_count: try_vec(n, 0, "decode scratch")?,
             analytic: try_vec(n, 0.0, "decode scratch")?,
             seen: Vec::new(),
             gap_stamp: try_vec(n, 0, "decode scratch")?,
@@ -255,12 +261,14 @@ impl Decoder {
                 if self.seen_stamp[g] != epoch {
                     self.seen_stamp[g] = epoch;
                     self.pixel_sum[g] = 0.0;
+                    self.pixel_count[g] = 0;
                     self.analytic[g] = px[3];
                     self.seen.push((poly, node, g));
                 }
                 last_index = g;
             }
             self.pixel_sum[last_index] += f64::from(delta);
+            self.pixel_count[last_index] += 1;
         }
         stats.nodes_seen = self.seen.len();
         let total = *self
@@ -346,10 +354,26 @@ impl Decoder {
                 // The usual case: nothing finer of this node was seen.
                 let pixel_ff = self.pixel_sum[g] * shot.area / hierarchy.area(poly, node);
                 let analytic_ff = f64::from(self.analytic[g]).max(0.0);
+                // A polygon's root smaller than the pixels that see it is hit by a pixel centre
+                // in only some shots, so its analytic value, delivered only then, is low on
+                // average by that chance; the pixel count is right on average. Its expected
+                // pixels: its solid-angle share (F_ana A_node / A_shooter) over the mean delta
+                // form factor of the pixels that saw it.
+                let sub_pixel =
+                    variant.needs_occlusion() && node.level == 0 && !gap && !partial && {
+                        let mean_delta = self.pixel_sum[g] / f64::from(self.pixel_count[g].max(1));
+                        analytic_ff * hierarchy.area(poly, node) / shot.area
+                            < SUB_PIXEL * mean_delta
+                    };
+                let form_factor = if sub_pixel {
+                    pixel_ff
+                } else {
+                    choose(pixel_ff, analytic_ff)
+                };
                 links.push(Link {
                     polygon: poly,
                     node,
-                    form_factor: choose(pixel_ff, analytic_ff),
+                    form_factor,
                     pixel_ff,
                     analytic_ff,
                     partial,

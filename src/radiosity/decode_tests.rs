@@ -850,3 +850,49 @@ fn blocks_is_the_segment_crossing_the_polygon_short_of_its_end() {
     assert!(blocks(&tri, eye, DVec3::new(0.1, 0.1, 0.0)));
     assert!(!blocks(&tri, eye, DVec3::new(1.5, 1.5, 0.0)));
 }
+
+/// A polygon's root seen by one pixel: when its analytic value says it covers far less than
+/// that pixel (a chair leg seen from across a room, hit by a pixel centre in only some shots),
+/// the hybrid variants take the pixel-counted value, which is right on average where the
+/// analytic one, delivered only in the shots that hit it, is low by that chance. A root that
+/// should cover many pixels, a node below the root, and the analytic variant keep the analytic
+/// value.
+#[test]
+fn a_sub_pixel_root_takes_its_pixel_count_in_the_hybrid_variants() {
+    let s = Setup::parallel();
+    let one = |n: NodeId, analytic: f32| {
+        let mut grid = Grid::new(R);
+        grid.fill(H..H + 1, H..H + 1, pixel(1, n, analytic));
+        grid
+    };
+    // A pixel beside the top face's centre: delta form factor about (2/R)^2 / pi (within 2e-3:
+    // its centre is sqrt(2)/R off the axis); the emitter's root and the receiver's are both of
+    // area 1, so F_pix is that delta.
+    let delta = top_ff(H..H + 1, H..H + 1);
+    let nominal = 4.0 / (std::f64::consts::PI * f64::from(R * R));
+    assert!(close(delta, nominal, 2e-3), "{delta} against {nominal}");
+    for variant in [Variant::Hybrid, Variant::HybridClamp] {
+        // Expected to cover 1e-5 / 3.1e-4 = 0.03 pixels: sub-pixel.
+        let (links, _) = s.decode(&one(NodeId::ROOT, 1e-5), variant);
+        let l = link(&links, 1, NodeId::ROOT);
+        assert!(close(l.pixel_ff, delta, PIXEL_TOL), "{}", l.pixel_ff);
+        assert_eq!(l.form_factor, l.pixel_ff, "{variant:?}");
+        // Expected to cover 0.01 / 3.1e-4 = 32 pixels: the analytic value.
+        let (links, _) = s.decode(&one(NodeId::ROOT, 0.01), variant);
+        let l = link(&links, 1, NodeId::ROOT);
+        assert_eq!(l.form_factor, f64::from(0.01f32), "{variant:?}");
+        // Below the root the mip choice keeps nodes about a pixel or more: analytic (with
+        // the occlusion pass off, which would call it partial for its unseen neighbours).
+        let shot = s.shot(0, NodeId::ROOT);
+        let (links, _) = s.decode_with(&one(node(1, 0, 0), 1e-5), &shot, variant, false);
+        assert_eq!(
+            link(&links, 1, node(1, 0, 0)).form_factor,
+            f64::from(1e-5f32)
+        );
+    }
+    let (links, _) = s.decode(&one(NodeId::ROOT, 1e-5), Variant::Analytic);
+    assert_eq!(
+        link(&links, 1, NodeId::ROOT).form_factor,
+        f64::from(1e-5f32)
+    );
+}
