@@ -76,13 +76,14 @@ fn tiny_sweep_writes_csv_pareto_and_svg() {
         Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Exact),
         Config::new(Variant::Hemicube, 64, 0.5, AcosMode::Exact),
         Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Table),
+        Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Exact).with_paper_shooters(),
     ];
     settings.checkpoints = bench::powers_of_two(64);
     let gpu = gpu();
     let mut calls = Vec::new();
     let summary = bench::run(&gpu, &scene, &settings, |d, t| calls.push((d, t))).expect("bench");
     assert_clean(&gpu);
-    assert_eq!(calls, (0..=4).map(|d| (d, 4)).collect::<Vec<_>>());
+    assert_eq!(calls, (0..=5).map(|d| (d, 5)).collect::<Vec<_>>());
 
     // The CSV: the settings and the measured columns first (variant .. max_rel_error), one row
     // per checkpoint, every field present.
@@ -105,7 +106,11 @@ fn tiny_sweep_writes_csv_pareto_and_svg() {
         assert!((3..=7).contains(&n), "{}: {n} checkpoints", cfg.label());
         let ours: Vec<&Vec<&str>> = rows
             .iter()
-            .filter(|r| r[0] == cfg.variant.name() && r[3] == bench::acos_name(cfg.acos))
+            .filter(|r| {
+                r[0] == cfg.variant.name()
+                    && r[3] == bench::acos_name(cfg.acos)
+                    && r[r.len() - 1] == if cfg.paper_shooters { "1" } else { "0" }
+            })
             .collect();
         assert_eq!(ours.len(), n);
     }

@@ -3,7 +3,7 @@
 //! for the layout, so no font is read here.
 
 use super::tables::{distinct, pct};
-use super::{BenchSummary, Checkpoint, Measure, LIT_FRACTION};
+use super::{BenchSummary, Checkpoint, Config, Measure, LIT_FRACTION};
 use crate::error::{Error, Result};
 use crate::radiosity::decode::Variant;
 use crate::radiosity::formfactor::AcosMode;
@@ -200,6 +200,29 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
         FRONT_DASH.1,
         BLACK.stroke_width(2),
     ))?;
+    // The solver's defaults: every checkpoint a black square, the last one named.
+    if let Some(c) = s.find(&Config::defaults()) {
+        let points: Vec<(f64, f64)> = s
+            .checkpoints
+            .iter()
+            .filter(|k| k.config == c)
+            .filter(ok)
+            .map(|k| (k.time_s, k.rms(m)))
+            .collect();
+        chart.draw_series(points.iter().map(|&p| {
+            EmptyElement::at(p) + Rectangle::new([(-4, -4), (4, 4)], BLACK.stroke_width(2))
+        }))?;
+        if let Some(&last) = points.last() {
+            chart.draw_series(std::iter::once(
+                EmptyElement::at(last)
+                    + Text::new(
+                        "defaults",
+                        (6, -6),
+                        text(SMALL_SIZE, BLACK, HPos::Left, VPos::Bottom),
+                    ),
+            ))?;
+        }
+    }
     if est > 0.0 {
         let (left, right) = (10f64.powi(x.0), 10f64.powi(x.1));
         chart.draw_series(DashedLineSeries::new(
@@ -432,6 +455,12 @@ mod tests {
             assert!(svg.contains(want), "{want} missing");
         }
         assert!(!svg.contains("a<b"));
+        // The defaults are marked only when they were swept: in both panels here.
+        assert!(!svg.contains("\ndefaults\n"));
+        let mut with_defaults = summary("d", true);
+        with_defaults.configs[0] = Config::defaults();
+        let marked = super::svg(&with_defaults).expect("svg");
+        assert_eq!(marked.matches("\ndefaults\n").count(), 2, "{marked}");
     }
 
     #[test]

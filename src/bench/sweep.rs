@@ -37,6 +37,9 @@ pub struct Config {
     pub min_res: u32,
     pub lod_bias: f32,
     pub acos: AcosMode,
+    /// The paper's shooters: no near shooters, shots from node centres with the node's mean
+    /// (`--near-shooter 0 --centre-shots`); false keeps the solver's error control.
+    pub paper_shooters: bool,
 }
 
 /// `exact` or `table`, as the CLI spells it.
@@ -58,10 +61,29 @@ impl Config {
             min_res,
             lod_bias,
             acos,
+            paper_shooters: false,
         }
     }
 
-    /// `hybrid-clamp R256 bias 1.5 table`.
+    /// The same point with the paper's shooters.
+    pub fn with_paper_shooters(self) -> Config {
+        Config {
+            paper_shooters: true,
+            ..self
+        }
+    }
+
+    /// The solver's defaults as a sweep point.
+    pub fn defaults() -> Config {
+        Config::new(
+            Variant::HybridClamp,
+            SolveSettings::DEFAULT_MAX_RES,
+            SolveSettings::DEFAULT_LOD_BIAS,
+            AcosMode::Exact,
+        )
+    }
+
+    /// `hybrid-clamp R256 bias 1.5 table paper shooters`.
     pub fn label(&self) -> String {
         format!(
             "{} R{} bias {}{}",
@@ -73,7 +95,11 @@ impl Config {
             } else {
                 ""
             }
-        )
+        ) + if self.paper_shooters {
+            " paper shooters"
+        } else {
+            ""
+        }
     }
 
     /// `base` with this configuration's settings.
@@ -84,6 +110,10 @@ impl Config {
         s.min_res = self.min_res;
         s.lod_bias = self.lod_bias;
         s.acos = self.acos;
+        if self.paper_shooters {
+            s.hierarchy.near_fraction = 0.0;
+            s.power_centroid = false;
+        }
         s
     }
 }
@@ -160,7 +190,8 @@ impl BenchSettings {
 
     /// Every variant at every resolution (64, 128, 256; quick: 64, 128) and LOD bias (0, 0.5,
     /// 1.5, 2.5; quick: 0.5, 1.5) with exact angles, plus hybrid-clamp with the acos table at
-    /// R = 128 and every bias (the table at one resolution only, to bound the sweep).
+    /// R = 128 and every bias (the table at one resolution only, to bound the sweep), plus
+    /// hybrid-clamp at the default bias and every resolution with the paper's shooters.
     ///
     /// The biases: 0.5 is the solver's default (it turns nearest-mip rounding into a floor, so
     /// no node falls between pixel centres); 0 shows the nodes lost without it; +1 is one level
@@ -181,6 +212,19 @@ impl BenchSettings {
         }
         for &b in bias {
             out.push(Config::new(Variant::HybridClamp, 128, b, AcosMode::Table));
+        }
+        // The solver's error control against the paper's shooters, at the default variant
+        // and bias and every resolution.
+        for &r in res {
+            out.push(
+                Config::new(
+                    Variant::HybridClamp,
+                    r,
+                    SolveSettings::DEFAULT_LOD_BIAS,
+                    AcosMode::Exact,
+                )
+                .with_paper_shooters(),
+            );
         }
         out
     }
