@@ -201,6 +201,52 @@ pub fn check_full_scale(full_scale: f64) -> Result<()> {
     }
 }
 
+/// The header of [`patch_table`].
+pub const PATCH_TABLE_HEADER: &str = "polygon,object,level,x,y,centre_x,centre_y,centre_z,area,\
+lit,solution,reference,rel_error,signed_error";
+
+/// Every reference patch of `solution` (pushed and pulled) against `reference` as CSV, one row
+/// per patch: its polygon, object name, node (level, x, y) and centre, area, whether the lit
+/// measure counts it, both radiosities (channel means) and the relative error the lit measure
+/// averages (with its sign: positive where the solution is brighter). Where the error lives by
+/// any class of patch a reader cares to form: the rows' `area * rel_error^2` over the lit ones
+/// sum to the lit RMS squared times the lit area.
+pub fn patch_table(scene: &Scene, reference: &Reference, solution: &Hierarchy) -> String {
+    use std::fmt::Write;
+    let all = solution_error(scene, reference, solution);
+    let patches = patch_errors(scene, reference, solution, all.floor);
+    let mean3 = |b: Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let mut out = String::from(PATCH_TABLE_HEADER);
+    out.push('\n');
+    let level = reference.level;
+    for (p, row) in patches.iter().enumerate() {
+        let poly = &scene.polygons[p];
+        for (pos, e) in row.iter().enumerate() {
+            let n = NodeId::from_position(level, pos as u32);
+            let c = n.centre(poly);
+            let ours = solution.radiosity(p, solution.clamp_to_depth(p, n));
+            let name = scene.objects.get(poly.object).map_or("", String::as_str);
+            let _ = writeln!(
+                out,
+                "{p},{},{level},{},{},{},{},{},{},{},{},{},{},{}",
+                crate::bench::csv_field(name),
+                n.x,
+                n.y,
+                c.x,
+                c.y,
+                c.z,
+                e.area,
+                u8::from(e.lit),
+                mean3(ours),
+                mean3(reference.radiosity[p][pos]),
+                e.rel_error,
+                e.signed
+            );
+        }
+    }
+    out
+}
+
 /// The false-colour hierarchy of `solution` (pushed and pulled) against `reference`, and the
 /// numbers it shows (see the module doc). `full_scale` must be finite and positive.
 pub fn difference(

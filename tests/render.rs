@@ -771,10 +771,11 @@ fn percent_after(text: &str, key: &str) -> f64 {
 fn render_difference_of_one_shot_is_darker_than_the_reference() {
     let dir = temp_dir("cli-difference");
     let scene = cornell_or_temp(&dir);
-    let (out, diff, report) = (
+    let (out, diff, report, patches) = (
         dir.join("ours.png"),
         dir.join("diff.png"),
         dir.join("r.json"),
+        dir.join("patches.csv"),
     );
     let (code, stdout, stderr) = Miprad::new()
         .arg("render")
@@ -797,11 +798,43 @@ fn render_difference_of_one_shot_is_darker_than_the_reference() {
         ])
         .arg("--report")
         .arg(&report)
+        .arg("--patch-errors")
+        .arg(&patches)
         .output();
     assert_eq!(code, 0, "{stderr}");
     let rms = percent_after(&stdout, "RMS relative difference over lit patches");
     let darker = percent_after(&stdout, "darker on");
     assert!(rms > 10.0 && darker > 90.0, "{stdout}");
+    // The patch table: one row per reference patch (16 per polygon at level 2), and the lit
+    // RMS summed from its rows is the printed one.
+    let table = std::fs::read_to_string(&patches).expect("patch table");
+    let mut lines = table.lines();
+    assert_eq!(lines.next(), Some(miprad::difference::PATCH_TABLE_HEADER));
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let polygons = 1 + rows
+        .iter()
+        .map(|r| r[0].parse::<usize>().expect("polygon"))
+        .max()
+        .expect("rows");
+    for p in 0..polygons {
+        let n = rows.iter().filter(|r| r[0] == p.to_string()).count();
+        assert_eq!(n, 16, "polygon {p}");
+    }
+    let (mut area, mut sq) = (0.0, 0.0);
+    for r in &rows {
+        assert_eq!(r.len(), 14, "{r:?}");
+        if r[9] == "1" {
+            let (a, e): (f64, f64) = (r[8].parse().expect("area"), r[12].parse().expect("error"));
+            area += a;
+            sq += a * e * e;
+        }
+    }
+    assert_eq!(
+        format!("{:.2}", 100.0 * (sq / area).sqrt()),
+        format!("{rms:.2}")
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&report).expect("report")).expect("json");
     let d = &json["difference"];

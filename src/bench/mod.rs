@@ -56,7 +56,7 @@ pub use sweep::{
     REFERENCE_PATCH_BUDGET, REFERENCE_PATHS,
 };
 pub use tables::{
-    comparisons, csv, markdown, pareto_front, pareto_table, reference_line, CSV_HEADER,
+    comparisons, csv, csv_field, markdown, pareto_front, pareto_table, reference_line, CSV_HEADER,
 };
 
 use crate::radiosity::hierarchy::Hierarchy;

@@ -29,7 +29,8 @@ pub fn pareto_front(points: &[Checkpoint], m: Measure) -> Vec<usize> {
     out
 }
 
-fn csv_field(s: &str) -> String {
+/// A CSV field: quoted (quotes doubled) when it holds a comma, a quote or a line break.
+pub fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {

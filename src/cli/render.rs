@@ -125,6 +125,11 @@ pub(crate) struct ReferenceArgs {
         "With --difference: the relative difference shown in full colour [default: {} (20 %)]",
         DEFAULT_FULL_SCALE))]
     pub difference_scale: Option<f64>,
+    /// With --difference: also write every reference patch as a CSV row (polygon, object,
+    /// node, centre, area, lit, both radiosities and the relative error the measure averages,
+    /// signed), to find which patches hold the error
+    #[arg(long, value_name = "FILE.csv", requires = "difference")]
+    pub patch_errors: Option<PathBuf>,
     #[arg(long, value_name = "L", requires = "uses_reference", help = format!(
         "Reference subdivision level of every polygon, 4^L patches each [default: the finest up to 4 within {} patches, as the bench's]",
         REFERENCE_PATCH_BUDGET))]
@@ -348,6 +353,12 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     }
     if let Some(f) = args.reference.difference_scale {
         difference::check_full_scale(f)?;
+    }
+    if let Some(p) = &args.reference.patch_errors {
+        miprad::output::check_writable(p)?;
+        if p == &args.output || Some(p) == args.reference.difference.as_ref() {
+            bail!("--patch-errors {} is also an output image", p.display());
+        }
     }
     args.solve.check_outputs()?;
     if args.every == Some(0) {
@@ -640,6 +651,11 @@ fn write_difference(
     let img = render_image(gpu, scene, &colours, &settings)?;
     miprad::session::check_validation(gpu)?;
     write_image(path, &difference::with_colour_bar(&img, scale), 0.0)?;
+    if let Some(csv) = &args.reference.patch_errors {
+        let table = difference::patch_table(scene, reference, hierarchy);
+        miprad::output::write_atomic(csv, table.as_bytes())?;
+        println!("wrote {}", csv.display());
+    }
     println!(
         "difference to the reference (level {}): RMS relative difference over lit patches {:.2} % \
          (max {:.1} %, dark area {:.1} % not counted; over all patches RMS {:.2} %); ours brighter \
