@@ -43,7 +43,7 @@ enum Command {
     },
     /// Solve (or load a saved solution), then render camera views to EXR (linear radiance) or
     /// PNG (sRGB).
-    Render(render::RenderArgs),
+    Render(Box<render::RenderArgs>),
     /// A window showing the solution update shot by shot (or a saved solution).
     View(view::ViewArgs),
     /// Write a saved solution's mesh as glTF 2.0 binary with per-vertex radiance.
