@@ -38,6 +38,10 @@ pub struct RenderSettings {
     /// Ambient radiosity added as `rho * ambient` to every patch (see [`ambient_term`]);
     /// `None`, the default, shows the solution as it is.
     pub ambient: Option<Rgb>,
+    /// Samples per pixel along each axis: the image is rasterised `supersample` times larger
+    /// and each pixel is the mean of its `supersample^2` samples (a box filter, as a path
+    /// tracer's pixel averages its jittered paths). 1: one sample at each pixel's centre.
+    pub supersample: u32,
 }
 
 impl RenderSettings {
@@ -53,6 +57,7 @@ impl Default for RenderSettings {
             camera: None,
             show_patches: false,
             ambient: None,
+            supersample: 1,
         }
     }
 }
@@ -203,6 +208,18 @@ impl Renderer {
                 format!("image {}x{} must be at least 1x1", s.width, s.height),
             ));
         }
+        let max = gpu.limits().max_image_dimension2_d;
+        let k = s.supersample;
+        if k == 0 || u64::from(s.width.max(s.height)) * u64::from(k) > u64::from(max) {
+            return Err(Error::setting(
+                Setting::ImageSize,
+                format!(
+                    "image {}x{} at {k}x{k} samples a pixel: the supersample must be at least 1 \
+                     and the rasterised image at most {max} pixels a side",
+                    s.width, s.height
+                ),
+            ));
+        }
         if hierarchy.polygon_count() != scene.polygons.len() {
             return Err(Error::Mismatch(format!(
                 "the hierarchy has {} polygons, the scene {}",
@@ -246,7 +263,15 @@ impl Renderer {
         let atlas = Atlas::new(&depths, MAX_ATLAS_TEXELS, side)?;
         let mut texels = Vec::new();
         atlas.texels(scene, hierarchy, s.ambient, &mut texels);
-        let view = VkView::new(gpu, scene, origin, &atlas, &texels, s.width, s.height)?;
+        let view = VkView::new(
+            gpu,
+            scene,
+            origin,
+            &atlas,
+            &texels,
+            s.width * k,
+            s.height * k,
+        )?;
         Ok(Renderer {
             view,
             atlas,
@@ -295,10 +320,20 @@ impl Renderer {
         let pixels = self
             .view
             .render(self.view_proj.as_mat4(), self.settings.show_patches)?;
+        let (w, h, k) = (
+            self.settings.width as usize,
+            self.settings.height as usize,
+            self.settings.supersample as usize,
+        );
+        let radiance = if k == 1 {
+            pixels.iter().map(|p| [p[0], p[1], p[2]]).collect()
+        } else {
+            box_filter(pixels, w, h, k)
+        };
         Ok(Image {
             width: self.settings.width,
             height: self.settings.height,
-            radiance: pixels.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+            radiance,
         })
     }
 
@@ -320,6 +355,28 @@ pub fn render_image(
 ) -> Result<Image> {
     // The atlas was filled by `new`; render without filling it twice.
     Renderer::new(gpu, scene, hierarchy, s)?.render_uploaded()
+}
+
+/// The `w x h` image whose pixels are the means of the `k x k` blocks of `samples` (row-major,
+/// `w k` wide, RGBA; alpha dropped).
+fn box_filter(samples: &[[f32; 4]], w: usize, h: usize, k: usize) -> Vec<[f32; 3]> {
+    let (row, n) = (w * k, (k * k) as f64);
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = [0.0f64; 3];
+            for sy in 0..k {
+                for sx in 0..k {
+                    let p = samples[(y * k + sy) * row + x * k + sx];
+                    for c in 0..3 {
+                        sum[c] += f64::from(p[c]);
+                    }
+                }
+            }
+            out.push(sum.map(|v| (v / n) as f32));
+        }
+    }
+    out
 }
 
 /// The output formats, by extension.
@@ -498,5 +555,30 @@ mod tests {
             format_of(Path::new("a")),
             Err(Error::Output { .. })
         ));
+    }
+}
+
+#[cfg(test)]
+mod supersample_tests {
+    use super::box_filter;
+
+    /// Each output pixel is the mean of its own k x k block, channel by channel, alpha dropped.
+    #[test]
+    fn the_box_filter_averages_each_block() {
+        // 2 x 1 pixels of 2 x 2 samples: a row-major 4 x 2 grid.
+        let s = |v: f32| [v, 2.0 * v, -v, 9.0];
+        let samples = [
+            s(1.0),
+            s(3.0),
+            s(10.0),
+            s(10.0),
+            s(5.0),
+            s(7.0),
+            s(10.0),
+            s(30.0),
+        ];
+        let out = box_filter(&samples, 2, 1, 2);
+        assert_eq!(out, vec![[4.0, 8.0, -4.0], [15.0, 30.0, -15.0]]);
+        assert_eq!(box_filter(&samples, 4, 2, 1)[5], [7.0, 14.0, -7.0]);
     }
 }

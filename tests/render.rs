@@ -193,6 +193,7 @@ fn pixels_equal_the_hierarchy_radiance_at_their_surface_points() {
             camera: Some(cam),
             show_patches: flat,
             ambient: amb,
+            supersample: 1,
         };
         let img = render_image(&gpu, &scene, &h, &settings).expect("render");
         assert_eq!(
@@ -614,6 +615,78 @@ fn reference_render_of_a_closed_box_is_its_closed_form_radiance() {
 // floor's radiosity falls by a factor of ~20 away from the wall, so a patch placed at the
 // wrong (u, v) shows) rendered alike from the same camera agree to a few per cent of the
 // peak; the reference transposed would not.
+// Supersampling: a render at K x K samples a pixel is, pixel for pixel, the mean of the K x K
+// block of the same view rendered K times larger at one sample a pixel (the same
+// rasterisation: the larger view's pixel centres are the samples), for smooth and flat
+// patches alike; a supersample of 0 or beyond the device's image size is a clear error.
+#[test]
+fn a_supersampled_render_is_the_box_filtered_larger_render() {
+    let gpu = gpu();
+    let scene = perpendicular_squares(0.5);
+    let solved =
+        miprad::session::solve(&gpu, &scene, &SolveSettings::for_scene(&scene), |_| {}).unwrap();
+    let camera = Some(Camera {
+        eye: DVec3::new(0.5, 2.2, 1.4),
+        target: DVec3::new(0.5, 0.4, 0.0),
+        up: DVec3::Z,
+        fov_y_deg: 50.0,
+    });
+    for show_patches in [false, true] {
+        let (w, h, k) = (40u32, 30u32, 3u32);
+        let at = |width, height, supersample| RenderSettings {
+            width,
+            height,
+            camera,
+            show_patches,
+            ambient: None,
+            supersample,
+        };
+        let small = render_image(&gpu, &scene, &solved.hierarchy, &at(w, h, k)).expect("render");
+        let large =
+            render_image(&gpu, &scene, &solved.hierarchy, &at(w * k, h * k, 1)).expect("render");
+        assert_eq!((small.width, small.height), (w, h));
+        let mut worst = 0.0f64;
+        for y in 0..h {
+            for x in 0..w {
+                for c in 0..3 {
+                    let mut sum = 0.0f64;
+                    for sy in 0..k {
+                        for sx in 0..k {
+                            sum += f64::from(large.pixel(x * k + sx, y * k + sy)[c]);
+                        }
+                    }
+                    let mean = sum / f64::from(k * k);
+                    let got = f64::from(small.pixel(x, y)[c]);
+                    worst = worst.max((got - mean).abs() / mean.abs().max(1e-6));
+                }
+            }
+        }
+        assert!(
+            worst < 1e-5,
+            "show_patches {show_patches}: worst relative {worst}"
+        );
+        // And it is not the one-sample render: the edges are blended.
+        let one = render_image(&gpu, &scene, &solved.hierarchy, &at(w, h, 1)).expect("render");
+        let differ = (0..w * h)
+            .filter(|&i| one.radiance[i as usize] != small.radiance[i as usize])
+            .count();
+        assert!(differ > 0, "show_patches {show_patches}");
+    }
+    for bad in [0, 100_000] {
+        let s = RenderSettings {
+            width: 8,
+            height: 8,
+            camera,
+            show_patches: false,
+            ambient: None,
+            supersample: bad,
+        };
+        let e = render_image(&gpu, &scene, &solved.hierarchy, &s).unwrap_err();
+        assert!(e.to_string().contains("supersample"), "{e}");
+    }
+    assert_clean(&gpu);
+}
+
 #[test]
 fn reference_render_matches_a_converged_solve_render() {
     let gpu = gpu();
@@ -635,6 +708,7 @@ fn reference_render_matches_a_converged_solve_render() {
         }),
         show_patches: true,
         ambient: None,
+        supersample: 1,
     };
     let a = render_image(&gpu, &scene, &ref_h, &settings).expect("render reference");
     let b = render_image(&gpu, &scene, &solved.hierarchy, &settings).expect("render solve");
@@ -701,6 +775,7 @@ fn difference_images_are_neutral_on_the_reference_and_signed_on_a_scaled_one() {
         }),
         show_patches: true,
         ambient: None,
+        supersample: 1,
     };
     let grey = srgb_decode(DARK_COLOUR[0]) as f32;
     for (k, want) in [

@@ -301,6 +301,9 @@ pub(crate) struct ImageArgs {
     /// Do not add the unshot power as an ambient term (Cohen et al. 1988), which is shown by default while the solution is not converged (it vanishes as the solve converges).
     #[arg(long)]
     pub no_ambient: bool,
+    /// Anti-aliasing: K x K samples a pixel, box-filtered (as a path tracer's pixel averages its paths); 1 samples each pixel's centre
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub supersample: u32,
 }
 
 impl ImageArgs {
@@ -312,6 +315,7 @@ impl ImageArgs {
             camera: self.camera,
             show_patches: self.show_patches,
             ambient: None,
+            supersample: self.supersample,
         }
     }
 }

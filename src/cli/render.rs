@@ -646,6 +646,8 @@ fn write_difference(
         camera: Some(*camera),
         show_patches: true,
         ambient: None,
+        // One sample a pixel: a pixel holds its patch's colour exactly.
+        supersample: 1,
         ..args.image.render_settings()
     };
     let img = render_image(gpu, scene, &colours, &settings)?;

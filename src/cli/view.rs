@@ -356,6 +356,7 @@ impl ViewApp<'_> {
                 camera: Some(camera),
                 show_patches: self.args.image.show_patches,
                 ambient: None,
+                supersample: self.args.image.supersample,
             };
             let r = Renderer::new(&self.gpu, self.scene, self.source.hierarchy(), &rs)?;
             self.renderer = Some(((w, h), r));
