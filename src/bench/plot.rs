@@ -149,19 +149,22 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
 
     let best = best_per_variant(s, m);
     let is_best = |c: usize| best.iter().any(|(_, b)| *b == Some(c));
+    // Configuration `c`'s checkpoints as (time, error) points.
+    let points_of = |c: usize| -> Vec<(f64, f64)> {
+        s.checkpoints
+            .iter()
+            .filter(|k| k.config == c)
+            .filter(ok)
+            .map(|k| (k.time_s, k.rms(m)))
+            .collect()
+    };
     // The faint lines first, so that the bold ones lie on top.
     for bold in [false, true] {
         for (c, cfg) in s.configs.iter().enumerate() {
             if is_best(c) != bold {
                 continue;
             }
-            let points: Vec<(f64, f64)> = s
-                .checkpoints
-                .iter()
-                .filter(|k| k.config == c)
-                .filter(ok)
-                .map(|k| (k.time_s, k.rms(m)))
-                .collect();
+            let points = points_of(c);
             let colour = variant_colour(cfg.variant);
             let style = if bold {
                 colour.stroke_width(3)
@@ -202,13 +205,7 @@ fn panel(area: &Area, s: &BenchSummary, m: Measure) -> Drawn {
     ))?;
     // The solver's defaults: every checkpoint a black square, the last one named.
     if let Some(c) = s.find(&Config::defaults()) {
-        let points: Vec<(f64, f64)> = s
-            .checkpoints
-            .iter()
-            .filter(|k| k.config == c)
-            .filter(ok)
-            .map(|k| (k.time_s, k.rms(m)))
-            .collect();
+        let points = points_of(c);
         chart.draw_series(points.iter().map(|&p| {
             EmptyElement::at(p) + Rectangle::new([(-4, -4), (4, 4)], BLACK.stroke_width(2))
         }))?;

@@ -957,7 +957,7 @@ impl Hierarchy {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Deterministic xorshift so the tests need no dependency.
@@ -992,6 +992,24 @@ mod tests {
             leave_out: true,
             max_aspect: 0.0,
         }
+    }
+
+    /// A unit emitter in z = 0 facing +z (emission 1, reflectance 0.5) and settings that give
+    /// it depth 3 (8 x 8 leaves) and shoot any node: the tests' uniform node.
+    pub(crate) fn unit_emitter() -> (Scene, HierarchySettings) {
+        let square = Polygon::new(
+            &[
+                v(0.0, 0.0, 0.0),
+                v(1.0, 0.0, 0.0),
+                v(1.0, 1.0, 0.0),
+                v(0.0, 1.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            0,
+        );
+        let scene = Scene::from_polygons("square", vec![square], vec!["s".into()]);
+        (scene, settings(1.0 / 8.0, 10))
     }
 
     /// A non-rectangular emitting quad and a reflecting triangle.
@@ -1280,28 +1298,7 @@ mod tests {
     /// nearest bright descendant's centre, not the dark middle.
     #[test]
     fn the_power_centroid_moves_out_of_the_dark_part() {
-        let lamp = Polygon::new(
-            &[
-                v(0.0, 0.0, 0.0),
-                v(1.0, 0.0, 0.0),
-                v(1.0, 1.0, 0.0),
-                v(0.0, 1.0, 0.0),
-            ],
-            [0.5; 3],
-            [1.0; 3],
-            0,
-        );
-        let scene = Scene::from_polygons("lamp", vec![lamp], vec!["l".into()]);
-        let s = HierarchySettings {
-            patch_size: 1.0 / 8.0,
-            max_level: 10,
-            shooter_size: 0.0,
-            min_power_fraction: 0.0,
-            strong_fraction: 0.0,
-            near_fraction: 0.0,
-            leave_out: true,
-            max_aspect: 0.0,
-        };
+        let (scene, s) = unit_emitter();
         let mut h = Hierarchy::new(&scene, &s).unwrap();
         assert_eq!(h.depth(0), 3);
         let close =

@@ -244,7 +244,6 @@ pub fn normalise(weights: &mut [Rgb], af: &[f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::radiosity::hierarchy::HierarchySettings;
     use crate::scene::Scene;
 
     fn v(x: f64, y: f64, z: f64) -> DVec3 {
@@ -253,28 +252,7 @@ mod tests {
 
     /// A unit emitter in z = 0 facing +z, depth 3 (8 x 8 leaves).
     fn emitter() -> (Scene, Hierarchy) {
-        let square = Polygon::new(
-            &[
-                v(0.0, 0.0, 0.0),
-                v(1.0, 0.0, 0.0),
-                v(1.0, 1.0, 0.0),
-                v(0.0, 1.0, 0.0),
-            ],
-            [0.5; 3],
-            [1.0; 3],
-            0,
-        );
-        let scene = Scene::from_polygons("square", vec![square], vec!["s".into()]);
-        let s = HierarchySettings {
-            patch_size: 1.0 / 8.0,
-            max_level: 10,
-            shooter_size: 0.0,
-            min_power_fraction: 0.0,
-            strong_fraction: 0.0,
-            near_fraction: 0.0,
-            leave_out: true,
-            max_aspect: 0.0,
-        };
+        let (scene, s) = crate::radiosity::hierarchy::tests::unit_emitter();
         let h = Hierarchy::new(&scene, &s).unwrap();
         assert_eq!(h.depth(0), 3);
         (scene, h)
