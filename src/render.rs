@@ -325,15 +325,11 @@ impl Renderer {
             self.settings.height as usize,
             self.settings.supersample as usize,
         );
-        let radiance = if k == 1 {
-            pixels.iter().map(|p| [p[0], p[1], p[2]]).collect()
-        } else {
-            box_filter(pixels, w, h, k)
-        };
         Ok(Image {
             width: self.settings.width,
             height: self.settings.height,
-            radiance,
+            // At one sample a pixel the filter copies each sample (exactly: f32 through f64).
+            radiance: box_filter(pixels, w, h, k),
         })
     }
 

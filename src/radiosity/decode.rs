@@ -352,7 +352,8 @@ impl Decoder {
             };
             if self.cover_stamp[g] != epoch {
                 // The usual case: nothing finer of this node was seen.
-                let pixel_ff = self.pixel_sum[g] * shot.area / hierarchy.area(poly, node);
+                let node_area = hierarchy.area(poly, node);
+                let pixel_ff = self.pixel_sum[g] * shot.area / node_area;
                 let analytic_ff = f64::from(self.analytic[g]).max(0.0);
                 // A polygon's root smaller than the pixels that see it is hit by a pixel centre
                 // in only some shots, so its analytic value, delivered only then, is low on
@@ -362,8 +363,7 @@ impl Decoder {
                 let sub_pixel =
                     variant.needs_occlusion() && node.level == 0 && !gap && !partial && {
                         let mean_delta = self.pixel_sum[g] / f64::from(self.pixel_count[g].max(1));
-                        analytic_ff * hierarchy.area(poly, node) / shot.area
-                            < SUB_PIXEL * mean_delta
+                        analytic_ff * node_area / shot.area < SUB_PIXEL * mean_delta
                     };
                 let form_factor = if sub_pixel {
                     pixel_ff

@@ -1333,17 +1333,7 @@ pub(crate) mod tests {
     /// however near; at fraction 0.4 it is not near; a level-1 node in the far column never is.
     #[test]
     fn a_near_shooter_descends_below_the_shooter_size_to_half_of_it() {
-        let floor = Polygon::new(
-            &[
-                v(0.0, 0.0, 0.0),
-                v(1.0, 0.0, 0.0),
-                v(1.0, 1.0, 0.0),
-                v(0.0, 1.0, 0.0),
-            ],
-            [0.5; 3],
-            [1.0; 3],
-            0,
-        );
+        let floor = unit_emitter().0.polygons[0].clone();
         let wall = Polygon::new(
             &[
                 v(0.02, 0.0, 0.0),
@@ -1358,14 +1348,9 @@ pub(crate) mod tests {
         assert!(wall.normal.x > 0.0);
         let scene = Scene::from_polygons("corner", vec![floor, wall], vec!["f".into(), "w".into()]);
         let s = HierarchySettings {
-            patch_size: 1.0 / 16.0,
-            max_level: 10,
             shooter_size: 0.5,
-            min_power_fraction: 0.0,
-            strong_fraction: 0.0,
             near_fraction: 1.0,
-            leave_out: true,
-            max_aspect: 0.0,
+            ..settings(1.0 / 16.0, 10)
         };
         let first = |near_fraction: f64| {
             let mut h = Hierarchy::new(
