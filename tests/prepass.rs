@@ -8,6 +8,9 @@
 //! Nor do the per-face lists: a culled shot, whose faces each draw only the polygons that can
 //! reach them, reads back the same bits as the same culling with every kept polygon drawn on
 //! every face.
+//!
+//! A polygon cut into strips is drawn whole (its draw unit) and its pixels name the pieces as
+//! the pieces drawn one by one do, to the rounding of the edges the whole polygon no longer has.
 
 mod common;
 
@@ -344,4 +347,96 @@ fn prepass_raster_time_against_one_pass_and_the_floor() {
         );
     }
     assert_clean(&gpu);
+}
+
+/// What differs between two read-backs `a` and `b` of one shot.
+#[derive(Default)]
+struct PieceDiff {
+    /// Pixels either sees.
+    seen: usize,
+    /// Of those, naming another polygon.
+    polygon: usize,
+    /// Of the same polygon, another node.
+    node: usize,
+    /// Where polygon and node agree: the form factors' summed absolute difference, and their
+    /// sum (what the decode adds up per node).
+    ff_diff: f64,
+    ff_sum: f64,
+}
+
+impl PieceDiff {
+    fn add(&mut self, a: &[[u32; 4]], b: &[[u32; 4]]) {
+        for (p, q) in a.iter().zip(b) {
+            if p[0] == 0 && q[0] == 0 {
+                continue;
+            }
+            self.seen += 1;
+            if p[0] != q[0] {
+                self.polygon += 1;
+            } else if p[1] != q[1] || p[2] != q[2] {
+                self.node += 1;
+            } else {
+                let (x, y) = (f32::from_bits(p[3]) as f64, f32::from_bits(q[3]) as f64);
+                self.ff_diff += (x - y).abs();
+                self.ff_sum += x.abs().max(y.abs());
+            }
+        }
+    }
+}
+
+/// A polygon the loader cut into strips is drawn whole, its fragments naming the piece they
+/// fall in; drawn piece by piece instead (the scene's cuts dropped: every piece its own
+/// outline, the uncut neighbours with their stitches, as the pass drew them before) the pixels
+/// must name the same pieces, nodes and form factors. They are not bit for bit the same: the
+/// pieces' shared edges and the stitched fans put triangle edges where the whole polygon has
+/// none, so a pixel centre on such an edge rounds either way, and a 2 x 2 quad straddling
+/// one can pick another mip level; and the form factor's node centre comes from the unit's
+/// corners instead of the piece's, which moves it by f32 rounding (a relative 1e-7 of the
+/// scene), so a grazing receiver's tiny factor moves by up to a few 1e-3 of itself. Bounds: the
+/// polygon differs on at most 0.1 % of the pixels seen, the node on at most 0.2 %, and where
+/// both agree the form factors summed as the decode sums them within 1e-5.
+fn assert_pieces_as_drawn_alone(name: &str, scene: &Scene, shots: &[Shot]) {
+    assert!(!scene.cuts.is_empty(), "{name} has no cut polygon");
+    let gpu = gpu();
+    let mut s = SolveSettings::for_scene(scene);
+    s.max_res = shots.iter().map(|s| s.res).max().unwrap();
+    s.min_res = s.max_res.min(SolveSettings::DEFAULT_MIN_RES);
+    let mut alone = scene.clone();
+    alone.cuts.clear();
+    assert_eq!(alone.draw_units().len(), scene.polygons.len());
+    let mut whole = Session::new(&gpu, scene, &s).unwrap();
+    let mut pieces = Session::new(&gpu, &alone, &s).unwrap();
+    let mut d = PieceDiff::default();
+    for shot in shots {
+        for culled in [false, true] {
+            let a = pixels(&mut whole, scene, shot, culled);
+            let b = pixels(&mut pieces, &alone, shot, culled);
+            d.add(&a, &b);
+        }
+    }
+    assert_clean(&gpu);
+    let pf = d.polygon as f64 / d.seen as f64;
+    let nf = d.node as f64 / d.seen as f64;
+    let ff = d.ff_diff / d.ff_sum;
+    eprintln!(
+        "{name}: {} shots x whole/culled, {} pixels seen; another polygon on {} ({:.4} %), another node on {} ({:.4} %), summed form factor within {ff:.2e}",
+        shots.len(),
+        d.seen,
+        d.polygon,
+        100.0 * pf,
+        d.node,
+        100.0 * nf
+    );
+    assert!(d.seen > 100_000, "{name}: {} pixels seen", d.seen);
+    assert!(pf <= 1e-3, "{name}: another polygon on {:.4} %", 100.0 * pf);
+    assert!(nf <= 2e-3, "{name}: another node on {:.4} %", 100.0 * nf);
+    assert!(ff <= 1e-5, "{name}: summed form factor off by {ff:.2e}");
+}
+
+#[test]
+fn a_cut_polygon_drawn_whole_names_its_pieces_as_if_each_were_drawn_alone() {
+    for name in ["room", "hall"] {
+        let scene = shipped(name);
+        assert_pieces_as_drawn_alone(name, &scene, &shots(&scene, 4, &[64, 256]));
+    }
 }

@@ -252,6 +252,52 @@ pub struct Scene {
     pub source_polygons: usize,
     /// How many of those [`Scene::split_elongated`] cut into pieces.
     pub split_polygons: usize,
+    /// The polygons [`Scene::split_elongated`] cut, in polygon order: where their pieces are
+    /// and the whole polygon as loaded, which the hemicube draws as one ([`Scene::draw_units`]).
+    pub cuts: Vec<Cut>,
+}
+
+/// One polygon cut into pieces: `polygons[first..first + count]`, strips across `u` (or `v`)
+/// in parameter order, and the polygon as it was before the cut.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cut {
+    pub first: usize,
+    pub count: usize,
+    pub along_u: bool,
+    pub parent: Polygon,
+}
+
+impl Cut {
+    /// Whether `pieces` still tile the parent: the first and the last piece have the parent's
+    /// corners at its ends of the cut, within `tol`.
+    fn fits(&self, pieces: &[Polygon], tol: f64) -> bool {
+        let (Some(a), Some(b)) = (pieces.first(), pieces.last()) else {
+            return false;
+        };
+        let c = &self.parent.corners;
+        let near = |p: DVec3, q: DVec3| (p - q).length() <= tol;
+        // Along u the first piece holds corners 0 and 3, the last 1 and 2; along v the first
+        // holds 0 and 1, the last 2 and 3.
+        let (ends_a, ends_b) = if self.along_u {
+            ([0, 3], [1, 2])
+        } else {
+            ([0, 1], [2, 3])
+        };
+        ends_a.iter().all(|&k| near(a.corners[k], c[k]))
+            && ends_b.iter().all(|&k| near(b.corners[k], c[k]))
+    }
+}
+
+/// What the hemicube draws as one outline: polygons `first..first + count` of the scene, which
+/// tile `outline`'s parameter square in `count` equal strips along `u` (`along_u`) or `v`.
+/// An uncut polygon is its own unit (`count` 1) with its outline as loaded (no stitches: the
+/// T-junctions they close exist only between pieces, which a unit draws as one).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DrawUnit {
+    pub first: usize,
+    pub count: usize,
+    pub along_u: bool,
+    pub outline: Polygon,
 }
 
 impl Scene {
@@ -270,7 +316,59 @@ impl Scene {
             objects,
             camera: None,
             warnings: Vec::new(),
+            cuts: Vec::new(),
         }
+    }
+
+    /// The units the hemicube draws, covering every polygon once in order: each cut polygon
+    /// whole (its pieces take their IDs from where a pixel falls along the cut), every other
+    /// polygon by itself, without the stitches that closed the T-junctions with pieces (a
+    /// whole cut has none: the outlines are the loaded mesh). If a cut's pieces no longer lie
+    /// where it says (a scene edited after the cut, or its cuts dropped), every polygon is
+    /// drawn by itself as it is, stitches included.
+    pub fn draw_units(&self) -> Vec<DrawUnit> {
+        let n = self.polygons.len();
+        let tol = 1e-9 * self.diagonal();
+        let mut end = 0;
+        let valid = !self.cuts.is_empty()
+            && self.cuts.iter().all(|c| {
+                let ok = c.count >= 1 && c.first >= end && c.first + c.count <= n;
+                end = c.first + c.count;
+                ok && c.fits(&self.polygons[c.first..end], tol)
+            });
+        let single = |i: usize| DrawUnit {
+            first: i,
+            count: 1,
+            along_u: true,
+            outline: if valid {
+                Polygon {
+                    stitches: Vec::new(),
+                    ..self.polygons[i].clone()
+                }
+            } else {
+                self.polygons[i].clone()
+            },
+        };
+        if !valid {
+            return (0..n).map(single).collect();
+        }
+        let mut units = Vec::with_capacity(n);
+        let mut next = 0;
+        for c in &self.cuts {
+            units.extend((next..c.first).map(single));
+            units.push(DrawUnit {
+                first: c.first,
+                count: c.count,
+                along_u: c.along_u,
+                outline: Polygon {
+                    stitches: Vec::new(),
+                    ..c.parent.clone()
+                },
+            });
+            next = c.first + c.count;
+        }
+        units.extend((next..n).map(single));
+        units
     }
 
     /// Objects to report: the named ones, or more where a polygon (built in code) names a

@@ -212,6 +212,7 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
         objects,
         camera,
         warnings,
+        cuts: Vec::new(),
     })
 }
 

@@ -10,7 +10,7 @@
 //! per-object results keep their meaning. Shared edges between pieces are exact; an uncut
 //! neighbour meets the cut points as T-junctions (a crack of at most f32 rounding).
 
-use super::{bilinear, edge_parameter, Polygon, Scene};
+use super::{bilinear, edge_parameter, Cut, Polygon, Scene};
 use glam::DVec3;
 
 /// Most pieces one polygon is cut into.
@@ -231,22 +231,46 @@ impl Scene {
     pub fn split_elongated(&self, max_aspect: f64, min_length: f64) -> Scene {
         let mut polygons = Vec::with_capacity(self.polygons.len());
         let mut cut_edges = Vec::new();
-        let mut cut_now = 0;
+        let mut cuts = Vec::new();
+        // Where each old polygon's pieces start, and whether it was cut now.
+        let mut moved = Vec::with_capacity(self.polygons.len());
         for p in &self.polygons {
             match pieces(p, max_aspect, min_length) {
-                (1, _) => polygons.push(p.clone()),
+                (1, _) => {
+                    moved.push((polygons.len(), false));
+                    polygons.push(p.clone());
+                }
                 (k, along_u) => {
-                    cut_now += 1;
+                    moved.push((polygons.len(), true));
+                    cuts.push(Cut {
+                        first: polygons.len(),
+                        count: k,
+                        along_u,
+                        parent: p.clone(),
+                    });
                     let parts = cut(p, k, along_u);
                     cut_edges.extend(cut_edges_of(p, &parts, along_u));
                     polygons.extend(parts);
                 }
             }
         }
+        let cut_now = cuts.len();
+        // An earlier cut keeps its meaning if none of its pieces was cut again.
+        for c in &self.cuts {
+            let range = moved.get(c.first..c.first + c.count);
+            if let Some(range) = range.filter(|r| r.iter().all(|&(_, again)| !again)) {
+                cuts.push(Cut {
+                    first: range[0].0,
+                    ..c.clone()
+                });
+            }
+        }
+        cuts.sort_by_key(|c| c.first);
         stitch(&mut polygons, &cut_edges, self.diagonal());
         Scene {
             polygons,
             split_polygons: self.split_polygons + cut_now,
+            cuts,
             ..self.clone()
         }
     }
@@ -408,5 +432,115 @@ mod tests {
         assert!(split.polygons[1..].iter().all(|p| p.object == 1));
         assert_eq!(split.emitted_power(), scene.emitted_power());
         assert_eq!(scene.split_elongated(0.0, 0.0).polygons.len(), 2);
+    }
+
+    /// The floor-and-wall scene of the stitching test, with a 1 x 10 strip (cut along `v`)
+    /// after it.
+    fn floor_wall_strip() -> Scene {
+        let floor = rect(5.0, 5.0);
+        let wall = Polygon::new(
+            &[
+                DVec3::new(0.0, 0.0, 0.0),
+                DVec3::new(0.0, 0.0, 1.0),
+                DVec3::new(5.0, 0.0, 1.0),
+                DVec3::new(5.0, 0.0, 0.0),
+            ],
+            [0.5; 3],
+            [1.0; 3],
+            1,
+        );
+        let mut strip = rect(1.0, 10.0);
+        for c in &mut strip.corners {
+            c.z = 2.0;
+        }
+        Scene::from_polygons(
+            "t",
+            vec![floor, wall, strip],
+            vec!["f".into(), "w".into(), "s".into()],
+        )
+    }
+
+    #[test]
+    fn draw_units_draw_each_cut_polygon_whole_and_cover_every_polygon_once() {
+        let scene = floor_wall_strip();
+        let split = scene.split_elongated(2.0, 0.0);
+        assert_eq!(split.polygons.len(), 1 + 5 + 10);
+        assert_eq!(split.cuts.len(), 2);
+        let units = split.draw_units();
+        let spans: Vec<(usize, usize, bool)> = units
+            .iter()
+            .map(|u| (u.first, u.count, u.along_u))
+            .collect();
+        assert_eq!(spans, [(0, 1, true), (1, 5, false), (6, 10, false)]);
+        // The outlines are the loaded polygons: the floor without the stitches the wall's cut
+        // left in it, the wall and the strip whole.
+        assert!(!split.polygons[0].stitches.is_empty());
+        for (u, loaded) in units.iter().zip(&scene.polygons) {
+            assert_eq!(u.outline.corners, loaded.corners);
+            assert!(u.outline.stitches.is_empty());
+            assert_eq!(u.outline.triangles().len(), 2);
+        }
+        // Piece i of a unit is the strip [i / count, (i + 1) / count] of its parameter square.
+        for u in &units[1..] {
+            for i in 0..u.count {
+                let piece = &split.polygons[u.first + i];
+                let t = |j: usize| j as f64 / u.count as f64;
+                let at = |a: f64, b: f64| {
+                    if u.along_u {
+                        u.outline.point(a, b)
+                    } else {
+                        u.outline.point(b, a)
+                    }
+                };
+                let want = if u.along_u {
+                    [
+                        at(t(i), 0.0),
+                        at(t(i + 1), 0.0),
+                        at(t(i + 1), 1.0),
+                        at(t(i), 1.0),
+                    ]
+                } else {
+                    [
+                        at(t(i), 0.0),
+                        at(t(i), 1.0),
+                        at(t(i + 1), 1.0),
+                        at(t(i + 1), 0.0),
+                    ]
+                };
+                for (c, w) in piece.corners.iter().zip(want) {
+                    assert!((*c - w).length() < 1e-12, "{c} vs {w}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_second_split_keeps_the_first_cuts_and_a_stale_cut_draws_every_piece_as_it_is() {
+        let scene = floor_wall_strip();
+        let once = scene.split_elongated(6.0, 0.0);
+        // Only the strip (aspect 10) is cut at 6; the wall (5) is cut the second time.
+        assert_eq!(once.cuts.iter().map(|c| c.first).collect::<Vec<_>>(), [2]);
+        let twice = once.split_elongated(2.0, 0.0);
+        let spans: Vec<(usize, usize)> = twice.cuts.iter().map(|c| (c.first, c.count)).collect();
+        assert_eq!(spans, [(1, 5), (6, 10)]);
+        assert_eq!(twice.draw_units().len(), 3);
+        // Moved after the cut (the parent no longer matches its pieces), or its cuts
+        // dropped: each polygon drawn by itself, the floor with its stitches.
+        let mut moved = twice.clone();
+        for p in &mut moved.polygons[6..] {
+            for c in &mut p.corners {
+                c.z += 1.0;
+            }
+        }
+        let mut dropped = twice.clone();
+        dropped.cuts.clear();
+        for edited in [moved, dropped] {
+            let units = edited.draw_units();
+            assert_eq!(units.len(), edited.polygons.len());
+            for (i, u) in units.iter().enumerate() {
+                assert_eq!((u.first, u.count), (i, 1));
+                assert_eq!(u.outline, edited.polygons[i]);
+            }
+        }
     }
 }

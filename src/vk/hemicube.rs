@@ -15,11 +15,16 @@
 //! in reverse order, because among fragments tied at the nearest depth `GREATER` keeps the
 //! first drawn and `EQUAL` the last (hall columns standing on the floor tie).
 //!
-//! The scene is uploaded once: every polygon's triangles in one vertex buffer (positions
-//! relative to the scene's centre, plus the polygon index), the polygons' corners, normals and
-//! depths in one buffer the fragment shader reads as a uniform texel buffer (five RGBA32F
-//! texels a polygon: lavapipe gathers texel fetches in vector code, storage-buffer reads lane
-//! by lane), and the shared ID texture.
+//! The scene is uploaded once: the triangles of its draw units ([`Scene::draw_units`]: a
+//! polygon the loader cut into strips is drawn whole, its outline as loaded) in one vertex
+//! buffer (positions relative to the scene's centre, plus the unit index); the polygons'
+//! corners, normals and depths and the units' outlines and pieces in one buffer the fragment
+//! shader reads as a uniform texel buffer (RGBA32F texels: lavapipe gathers texel fetches in
+//! vector code, storage-buffer reads lane by lane); and the shared ID texture. A unit's
+//! fragment finds its piece from where it falls along the cut, so the pixels name the pieces
+//! as if each were drawn alone, while the rasteriser sets up the loaded polygon's two
+//! triangles instead of every piece's (and every stitched neighbour's fan): the cost of a
+//! shot on lavapipe is mostly that geometry.
 
 use super::commands::Commands;
 use super::id_texture::IdTexture;
@@ -77,11 +82,18 @@ pub struct HemicubeDesc {
 }
 
 /// One polygon as the fragment shader reads it: five RGBA32F texels.
-#[repr(C)]
-#[derive(Clone, Copy)]
 struct PolyGpu {
     corners: [[f32; 4]; 4],
     normal_depth: [f32; 4],
+}
+
+/// One draw unit ([`crate::scene::DrawUnit`]) as the fragment shader reads it: six RGBA32F
+/// texels, the outline's corners and normal, then its first polygon, its piece count and
+/// whether the pieces run along `u` (1) or `v` (0).
+struct UnitGpu {
+    corners: [[f32; 4]; 4],
+    normal: [f32; 4],
+    pieces: [f32; 4],
 }
 
 #[repr(C)]
@@ -108,7 +120,10 @@ pub struct VkHemicube {
     /// Shots at this resolution or more draw the pre-pass (when there is one).
     prepass_from: u32,
     target: ColorDepthTarget,
+    /// The draw units' triangles ([`crate::scene::Scene::draw_units`]).
     mesh: Mesh,
+    /// Per polygon: the unit that draws it.
+    unit_of: Vec<u32>,
     /// Per-shot index lists of the polygons drawn (host-visible, rewritten, grown on demand):
     /// per face the polygons that can reach it, or one list for all faces. Where a shot draws
     /// the pre-pass each list is followed by its triangles in reverse order, for the colour
@@ -152,7 +167,12 @@ impl VkHemicube {
         let (lo, hi) = scene.bounds();
         let origin = 0.5 * (lo + hi);
         let diag = (hi - lo).length().max(f64::MIN_POSITIVE);
-        let mesh = Mesh::new(gpu, "hemicube vertices", scene, origin)?;
+        let units = scene.draw_units();
+        let mesh = Mesh::units(gpu, "hemicube vertices", &units, origin)?;
+        let mut unit_of = vec![0u32; scene.polygons.len()];
+        for (i, u) in units.iter().enumerate() {
+            unit_of[u.first..u.first + u.count].fill(i as u32);
+        }
         let polys: Vec<PolyGpu> = scene
             .polygons
             .iter()
@@ -167,21 +187,50 @@ impl VkHemicube {
                 ],
             })
             .collect();
-        // Read by the fragment shader as RGBA32F texels, five per polygon (binding 2): a texel
-        // fetch is gathered in vector code on lavapipe, a storage-buffer read per lane is not.
-        let texels = 5 * polys.len().max(1) as u64;
-        let limit = u64::from(gpu.limits().max_texel_buffer_elements);
+        // Each unit's outline, then where its pieces are. The shader reads the indices as
+        // floats, exact below 2^24.
+        let unit_records = units.iter().map(|u| UnitGpu {
+            corners: corners_relative(&u.outline, origin),
+            normal: [
+                u.outline.normal.x as f32,
+                u.outline.normal.y as f32,
+                u.outline.normal.z as f32,
+                0.0,
+            ],
+            pieces: [
+                u.first as f32,
+                u.count as f32,
+                if u.along_u { 1.0 } else { 0.0 },
+                0.0,
+            ],
+        });
+        // Read by the fragment shader as RGBA32F texels (binding 2), five per polygon, then six
+        // per unit from `5 * polygons`: a texel fetch is gathered in vector code on lavapipe,
+        // a storage-buffer read per lane is not.
+        let texels = 5 * polys.len() as u64 + 6 * units.len().max(1) as u64;
+        let limit = u64::from(gpu.limits().max_texel_buffer_elements).min(1 << 24);
         if texels > limit {
             return Err(Error::DeviceLimit(format!(
-                "{} polygons need {texels} texels of polygon records; this device's texel buffers hold {limit} ({} polygons)",
+                "{} polygons need {texels} texels of polygon records; the hemicube pass holds {limit} on this device (about {} polygons)",
                 polys.len(),
-                limit / 5
+                limit / 11
             )));
         }
+        let mut records: Vec<[f32; 4]> = Vec::with_capacity(texels as usize);
+        for p in &polys {
+            records.extend(p.corners);
+            records.push(p.normal_depth);
+        }
+        for u in unit_records {
+            records.extend(u.corners);
+            records.push(u.normal);
+            records.push(u.pieces);
+        }
+        let unit_base = 5 * polys.len() as u32;
         let poly_buf = Buffer::with_data(
             gpu,
             "hemicube polygons",
-            &polys,
+            &records,
             vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER,
         )?;
         let poly_view = TexelView::new(gpu, &poly_buf, vk::Format::R32G32B32A32_SFLOAT)?;
@@ -236,7 +285,7 @@ impl VkHemicube {
                     } else {
                         FRAG_SPV
                     }),
-                    frag_constants: &[u32::from(desc.acos_table)],
+                    frag_constants: &[u32::from(desc.acos_table), unit_base],
                     push_size: std::mem::size_of::<Push>() as u32,
                     // The hemicube sees both sides: a back face occludes (the shader writes
                     // it 0).
@@ -289,6 +338,7 @@ impl VkHemicube {
             prepass_from: PREPASS_FROM,
             target,
             mesh,
+            unit_of,
             indices,
             ranges: [(0, 0); 5],
             _poly_view: poly_view,
@@ -403,7 +453,7 @@ impl VkHemicube {
         self.commands.end()
     }
 
-    /// Writes the index lists: per face (`lists[face]`, `None`: not drawn) its polygons'
+    /// Writes the index lists: per face (`lists[face]`, `None`: not drawn) its units'
     /// triangles, each list followed, when `reversed`, by the same triangles in reverse order
     /// (each triangle's corners in their own order, so its provoking vertex and clipping stay
     /// the same). Faces given the same slice share one list. The buffer grows when it must
@@ -412,17 +462,17 @@ impl VkHemicube {
         let mut list: Vec<u32> = Vec::with_capacity(self.mesh.vertex_count as usize);
         let mut ranges = [(0u32, 0u32); 5];
         for face in 0..5 {
-            let Some(polygons) = lists[face] else {
+            let Some(units) = lists[face] else {
                 continue;
             };
             if let Some(same) =
-                (0..face).find(|&f| lists[f].is_some_and(|l| std::ptr::eq(l, polygons)))
+                (0..face).find(|&f| lists[f].is_some_and(|l| std::ptr::eq(l, units)))
             {
                 ranges[face] = ranges[same];
                 continue;
             }
             let first = list.len();
-            for &p in polygons {
+            for &p in units {
                 let (v, count) = self.mesh.poly_vertices[p as usize];
                 list.extend(v..v + count);
             }
@@ -462,10 +512,21 @@ impl Hemicube for VkHemicube {
     }
 
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>> {
-        let lists = culling
-            .face_polygons
-            .each_ref()
-            .map(|l| (!l.is_empty()).then_some(&l[..]));
+        // The units that draw the kept polygons: a unit is drawn whole when any of its pieces
+        // is kept (the others lie wholly behind the shooter's plane or outside the face, where
+        // clipping removes them anyway). Lists are in polygon order, so a unit's pieces are
+        // adjacent.
+        let units = culling.face_polygons.each_ref().map(|l| {
+            let mut units: Vec<u32> = Vec::with_capacity(l.len());
+            for &p in l {
+                let u = self.unit_of[p as usize];
+                if units.last() != Some(&u) {
+                    units.push(u);
+                }
+            }
+            units
+        });
+        let lists = units.each_ref().map(|l| (!l.is_empty()).then_some(&l[..]));
         self.write_indices(lists, self.prepass_at(shot.res))?;
         self.render_impl(shot, true)
     }

@@ -6,7 +6,7 @@
 use super::memory::Buffer;
 use super::Gpu;
 use crate::error::Result;
-use crate::scene::{Polygon, Scene};
+use crate::scene::{DrawUnit, Polygon, Scene};
 use ash::vk;
 use glam::DVec3;
 
@@ -57,21 +57,38 @@ pub(crate) fn corners_relative(p: &Polygon, origin: DVec3) -> [[f32; 4]; 4] {
     })
 }
 
-/// The uploaded vertex buffer and where each polygon's vertices are in it.
+/// The uploaded vertex buffer and where each polygon's (or draw unit's) vertices are in it.
 pub(crate) struct Mesh {
     /// Host-visible, `VERTEX_BUFFER` usage; bound at binding 0.
     pub buffer: Buffer,
     pub vertex_count: u32,
-    /// Per polygon: its first vertex and vertex count.
+    /// Per polygon (or unit): its first vertex and vertex count.
     pub poly_vertices: Vec<(u32, u32)>,
 }
 
 impl Mesh {
-    /// The triangles of `scene` relative to `origin`, in a buffer named `what`.
+    /// The triangles of `scene`'s polygons relative to `origin`, in a buffer named `what`
+    /// (the index of each vertex: its polygon).
     pub(crate) fn new(gpu: &Gpu, what: &'static str, scene: &Scene, origin: DVec3) -> Result<Mesh> {
-        let mut vertices = Vec::with_capacity(scene.polygons.len() * 6);
-        let mut poly_vertices = Vec::with_capacity(scene.polygons.len());
-        for (i, p) in scene.polygons.iter().enumerate() {
+        Self::of(gpu, what, &scene.polygons, origin)
+    }
+
+    /// The triangles of the scene's draw units ([`Scene::draw_units`]), each vertex indexed
+    /// by its unit.
+    pub(crate) fn units(
+        gpu: &Gpu,
+        what: &'static str,
+        units: &[DrawUnit],
+        origin: DVec3,
+    ) -> Result<Mesh> {
+        let outlines: Vec<Polygon> = units.iter().map(|u| u.outline.clone()).collect();
+        Self::of(gpu, what, &outlines, origin)
+    }
+
+    fn of(gpu: &Gpu, what: &'static str, polygons: &[Polygon], origin: DVec3) -> Result<Mesh> {
+        let mut vertices = Vec::with_capacity(polygons.len() * 6);
+        let mut poly_vertices = Vec::with_capacity(polygons.len());
+        for (i, p) in polygons.iter().enumerate() {
             let tris = p.triangles();
             poly_vertices.push((vertices.len() as u32, 3 * tris.len() as u32));
             for t in &tris {
