@@ -27,37 +27,46 @@ impl Culling {
     pub fn for_shot(scene: &Scene, shot: &Shot, eps: f64) -> Culling {
         let c = shot.centre;
         let n = shot.normal;
+        // Every face's (right, up, forward) axes are the shooter's frame (t, b, n) up to order
+        // and sign ([`face_frustum`]), so each corner's three frame coordinates are taken once
+        // and each face reads its own from them (a negated dot product is the dot product
+        // negated, bit for bit).
+        let (t, b) = {
+            let (r, _, _, _) = face_frustum(shot, 0);
+            (r, n.cross(r))
+        };
         let mut polygons = Vec::new();
-        for (i, p) in scene.polygons.iter().enumerate() {
-            if p.corners.iter().any(|&q| (q - c).dot(n) > eps) {
-                polygons.push(i as u32);
-            }
-        }
-        // Per face, the kept polygons not wholly outside one of its frustum's planes. The
-        // faces' axes are the shot's frame up to sign and order, so each corner's three
-        // coordinates are taken once.
-        let frustums: [_; 5] = std::array::from_fn(|face| face_frustum(shot, face));
         let mut face_polygons: [Vec<u32>; 5] = Default::default();
-        for &i in &polygons {
-            let corners = &scene.polygons[i as usize].corners;
-            for (face, &(r, u, f, top)) in frustums.iter().enumerate() {
-                let coords = corners.map(|q| {
-                    let p = q - c;
-                    (p.dot(r), p.dot(u), p.dot(f))
+        for (i, p) in scene.polygons.iter().enumerate() {
+            let frame = p.corners.map(|q| {
+                let d = q - c;
+                (d.dot(t), d.dot(b), d.dot(n))
+            });
+            if !frame.iter().any(|&(_, _, z)| z > eps) {
+                continue;
+            }
+            polygons.push(i as u32);
+            // Per face, the polygon unless it lies wholly outside one of its frustum's planes.
+            for (face, list) in face_polygons.iter_mut().enumerate() {
+                let coords = frame.map(|(x, y, z)| match face {
+                    0 => (x, -y, z),
+                    1 => (y, z, x),
+                    2 => (-x, z, y),
+                    3 => (-y, z, -x),
+                    _ => (x, z, -y),
                 });
-                let all = |test: &dyn Fn(f64, f64, f64) -> bool| {
-                    coords.iter().all(|&(x, y, w)| test(x, y, w))
-                };
-                let outside = all(&|x, _, w| x > w)
-                    || all(&|x, _, w| x < -w)
-                    || all(&|_, y, w| y > w)
-                    || if top {
-                        all(&|_, y, w| y < -w)
+                let all =
+                    |test: fn(f64, f64, f64) -> bool| coords.iter().all(|&(x, y, w)| test(x, y, w));
+                let outside = all(|x, _, w| x > w)
+                    || all(|x, _, w| x < -w)
+                    || all(|_, y, w| y > w)
+                    || if face == 0 {
+                        all(|_, y, w| y < -w)
                     } else {
-                        all(&|_, y, _| y < 0.0)
+                        all(|_, y, _| y < 0.0)
                     };
                 if !outside {
-                    face_polygons[face].push(i);
+                    list.push(i as u32);
                 }
             }
         }
