@@ -367,12 +367,9 @@ mod tests {
         assert_eq!(pieces(&sheared, 2.0, 0.0).0, 1);
     }
 
-    #[test]
-    fn an_uncut_neighbour_is_stitched_at_the_cut_points() {
-        // A 5 x 5 floor and a 5 x 1 wall standing on its edge y = 0: the wall is cut into 5,
-        // its cut points (1..4, 0, 0) lie inside the floor's first edge.
-        let floor = rect(5.0, 5.0);
-        let wall = Polygon::new(
+    /// A 5 x 1 emitting wall standing on the edge y = 0 of a 5 x 5 floor, cut along `v`.
+    fn wall_on_floor_edge() -> Polygon {
+        Polygon::new(
             &[
                 DVec3::new(0.0, 0.0, 0.0),
                 DVec3::new(0.0, 0.0, 1.0),
@@ -382,7 +379,15 @@ mod tests {
             [0.5; 3],
             [1.0; 3],
             1,
-        );
+        )
+    }
+
+    #[test]
+    fn an_uncut_neighbour_is_stitched_at_the_cut_points() {
+        // A 5 x 5 floor and a 5 x 1 wall standing on its edge y = 0: the wall is cut into 5,
+        // its cut points (1..4, 0, 0) lie inside the floor's first edge.
+        let floor = rect(5.0, 5.0);
+        let wall = wall_on_floor_edge();
         let scene =
             Scene::from_polygons("t", vec![floor.clone(), wall], vec!["f".into(), "w".into()]);
         let split = scene.split_elongated(2.0, 0.0);
@@ -438,17 +443,7 @@ mod tests {
     /// after it.
     fn floor_wall_strip() -> Scene {
         let floor = rect(5.0, 5.0);
-        let wall = Polygon::new(
-            &[
-                DVec3::new(0.0, 0.0, 0.0),
-                DVec3::new(0.0, 0.0, 1.0),
-                DVec3::new(5.0, 0.0, 1.0),
-                DVec3::new(5.0, 0.0, 0.0),
-            ],
-            [0.5; 3],
-            [1.0; 3],
-            1,
-        );
+        let wall = wall_on_floor_edge();
         let mut strip = rect(1.0, 10.0);
         for c in &mut strip.corners {
             c.z = 2.0;
