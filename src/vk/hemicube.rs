@@ -208,7 +208,13 @@ impl VkHemicube {
         // per unit from `5 * polygons`: a texel fetch is gathered in vector code on lavapipe,
         // a storage-buffer read per lane is not.
         let texels = 5 * polys.len() as u64 + 6 * units.len().max(1) as u64;
-        let limit = u64::from(gpu.limits().max_texel_buffer_elements).min(1 << 24);
+        let limit = u64::from(gpu.limits().max_texel_buffer_elements);
+        if polys.len() >= 1 << 24 {
+            return Err(Error::DeviceLimit(format!(
+                "{} polygons: the hemicube pass names at most 2^24 (its records hold polygon indices as f32)",
+                polys.len()
+            )));
+        }
         if texels > limit {
             return Err(Error::DeviceLimit(format!(
                 "{} polygons need {texels} texels of polygon records; the hemicube pass holds {limit} on this device (about {} polygons)",
