@@ -145,6 +145,10 @@ pub struct Report {
     pub per_shot_s: StageTimes,
     pub push_pulls: u64,
     pub push_pulls_skipped: u64,
+    /// Shots taken again from their node's centre because from its power's centroid they saw
+    /// almost no receiver ([`Solver::recentred_shots`]; this run's, not a resumed solve's
+    /// earlier ones).
+    pub recentred_shots: u64,
     /// The links of every shot by the linked node's level (index 0 the roots), summed over the
     /// history: how the mip selection spread the receivers over the quadtree levels (shots
     /// restored from a saved solution count nothing here).
@@ -207,6 +211,7 @@ impl Report {
             per_shot_s: per_shot,
             push_pulls: stats.push_pulls,
             push_pulls_skipped: stats.push_pulls_skipped,
+            recentred_shots: solver.recentred_shots(),
             links_by_level: solver.history.iter().fold([0; LINK_LEVELS], |mut sum, r| {
                 for (s, n) in sum.iter_mut().zip(r.decode.links_by_level) {
                     *s += n;

@@ -308,6 +308,8 @@ pub struct Solver<'s, H: Hemicube> {
     sent_returned: [Rgb; 2],
     /// Why the solve stopped, once it has.
     stopped: Option<StopReason>,
+    /// [`Solver::recentred_shots`].
+    recentred: u64,
     /// Per-shot timelines, when enabled ([`Solver::enable_trace`]), and the clock they start on.
     trace: Option<Vec<ShotTrace>>,
     epoch: Instant,
@@ -354,6 +356,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             total_area,
             sent_returned: [[0.0; 3]; 2],
             stopped: None,
+            recentred: 0,
             trace: None,
             epoch: Instant::now(),
             scene,
@@ -517,6 +520,16 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// room that sends back half of what it is shot.
     pub const MU_OPEN: f64 = 0.5;
 
+    /// Below this share of the hemisphere seeing a receiver, a shot from a node's power
+    /// centroid is taken again from the node's centre ([`Solver::recentred_shots`]).
+    pub const SEES_NOTHING: f64 = 0.01;
+
+    /// Shots taken again from their node's centre because from its power's centroid they saw
+    /// almost nothing ([`Solver::SEES_NOTHING`]).
+    pub fn recentred_shots(&self) -> u64 {
+        self.recentred
+    }
+
     /// One shot; `None` when no unshot power is left.
     pub fn step(&mut self) -> Result<Option<&ShotRecord>> {
         let start = Instant::now();
@@ -535,58 +548,74 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         );
         let poly = &self.scene.polygons[shooter.polygon];
         let mut shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
+        let node_centre = shot.centre;
         if self.settings.power_centroid {
             if let Some((u, v)) = self.hierarchy.power_centroid(shooter.polygon, shooter.node) {
                 shot.centre = poly.point(u, v);
             }
         }
         let leave_out = self.settings.hierarchy.leave_out;
-        let cull_start = Instant::now();
-        let culling = if leave_out {
-            let t = Instant::now();
-            let c = Culling::for_shot(self.scene, &shot, self.plane_eps);
-            self.left_out.cull_s += t.elapsed().as_secs_f64();
-            self.left_out.polygons_culled += c.culled as u64;
-            let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
-            self.left_out.faces_skipped += 5 - faces_drawn;
-            let drawn: u64 = c
-                .polygons
-                .iter()
-                .map(|&p| vertex_count(self.scene, p as usize))
-                .sum();
-            self.left_out.vertices_culled += (self.vertices_total - drawn) * faces_drawn;
-            if c.no_occluder && self.settings.variant.needs_occlusion() {
-                self.left_out.occlusion_passes_skipped += 1;
-            }
-            Some(c)
-        } else {
-            None
-        };
-        let cull_s = cull_start.elapsed().as_secs_f64();
-        let render_start = Instant::now();
-        let readback = match &culling {
-            Some(c) => self.hemicube.render_culled(&shot, c)?,
-            None => self.hemicube.render(&shot)?,
-        };
-        let render_s = render_start.elapsed().as_secs_f64();
-        let (raster_s, readback_s) = (readback.timing.raster_s, readback.timing.readback_s);
-        self.times.raster += readback.timing.raster_s;
-        self.times.readback += readback.timing.readback_s;
-        self.times.wait += readback.timing.wait_s;
+        let (mut cull_s, mut render_s, mut raster_s, mut readback_s, mut decode_s) =
+            (0.0, 0.0, 0.0, 0.0, 0.0);
+        let decode = loop {
+            let cull_start = Instant::now();
+            let culling = if leave_out {
+                let t = Instant::now();
+                let c = Culling::for_shot(self.scene, &shot, self.plane_eps);
+                self.left_out.cull_s += t.elapsed().as_secs_f64();
+                self.left_out.polygons_culled += c.culled as u64;
+                let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
+                self.left_out.faces_skipped += 5 - faces_drawn;
+                let drawn: u64 = c
+                    .polygons
+                    .iter()
+                    .map(|&p| vertex_count(self.scene, p as usize))
+                    .sum();
+                self.left_out.vertices_culled += (self.vertices_total - drawn) * faces_drawn;
+                if c.no_occluder && self.settings.variant.needs_occlusion() {
+                    self.left_out.occlusion_passes_skipped += 1;
+                }
+                Some(c)
+            } else {
+                None
+            };
+            cull_s += cull_start.elapsed().as_secs_f64();
+            let render_start = Instant::now();
+            let readback = match &culling {
+                Some(c) => self.hemicube.render_culled(&shot, c)?,
+                None => self.hemicube.render(&shot)?,
+            };
+            render_s += render_start.elapsed().as_secs_f64();
+            raster_s += readback.timing.raster_s;
+            readback_s += readback.timing.readback_s;
+            self.times.raster += readback.timing.raster_s;
+            self.times.readback += readback.timing.readback_s;
+            self.times.wait += readback.timing.wait_s;
 
-        let t = Instant::now();
-        let occlusion = !culling.as_ref().is_some_and(|c| c.no_occluder);
-        self.decoder.prepare(shot.res)?;
-        let decode = self.decoder.decode_with(
-            &readback,
-            &shot,
-            &self.hierarchy,
-            self.scene,
-            self.settings.variant,
-            occlusion,
-            &mut self.links,
-        );
-        let decode_s = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let occlusion = !culling.as_ref().is_some_and(|c| c.no_occluder);
+            self.decoder.prepare(shot.res)?;
+            let decode = self.decoder.decode_with(
+                &readback,
+                &shot,
+                &self.hierarchy,
+                self.scene,
+                self.settings.variant,
+                occlusion,
+                &mut self.links,
+            );
+            decode_s += t.elapsed().as_secs_f64();
+            // A shot from its power's centroid that sees (almost) no receiver stands in a
+            // pocket no light reaches: above a lamp's back, under a slab's. A coarse link put
+            // power there that belongs to the node's visible part; sent from there it would
+            // all leave the scene. It is shot again from the node's centre.
+            if shot.centre != node_centre && decode.covered < Self::SEES_NOTHING {
+                shot.centre = node_centre;
+                self.recentred += 1;
+                continue;
+            }
+            break decode;
+        };
         self.times.decode += decode_s;
 
         let t = Instant::now();

@@ -518,3 +518,61 @@ fn auto_relaxes_stiff_scenes_and_overshoots_the_others() {
         );
     }
 }
+
+/// The floor of [`facing_squares`] (depth 2) holds unshot radiosity 1 in its corner quadrant
+/// `x, y < 0.5` only, and shoots as one root node. From that quadrant (the shot's power
+/// centroid, (0.25, 0.25)) the fake shows nothing, as a pocket under a slab's back would; from
+/// anywhere else it shows the ceiling's root in every pixel with F = 1/4.
+fn pocket_solver(power_centroid: bool) -> (Solver<'static, FakeHemicube<'static>>, RequestLog) {
+    let scene: &'static Scene = Box::leak(Box::new(facing_squares([0.5; 3], [0.0; 3], [0.5; 3])));
+    let mut s = settings(scene, 0.25);
+    s.hierarchy.shooter_size = 1.0;
+    s.hierarchy.strong_fraction = 0.0;
+    s.hierarchy.near_fraction = 0.0;
+    s.power_centroid = power_centroid;
+    let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        if shot.centre.x >= 0.5 || shot.centre.y >= 0.5 {
+            g.fill_all(pixel(0, NodeId::ROOT, 0.25));
+        }
+        g
+    });
+    let (mut solver, log) = make_solver(scene, s, fake);
+    for (x, y) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+        solver
+            .hierarchy
+            .add_unpushed(1, NodeId::new(2, x, y), [1.0; 3]);
+    }
+    (solver, log)
+}
+
+#[test]
+fn a_shot_that_sees_nothing_from_its_power_centroid_is_taken_again_from_the_node_centre() {
+    let (mut solver, log) = pocket_solver(true);
+    let record = solver.step().unwrap().unwrap().clone();
+    assert_eq!((record.polygon, record.level), (1, 0));
+    assert_eq!(solver.recentred_shots(), 1);
+    let centres: Vec<DVec3> = log.shots().iter().map(|s| s.centre).collect();
+    assert_eq!(centres.len(), 2, "{centres:?}");
+    assert!((centres[0] - DVec3::new(0.25, 0.25, 0.0)).length() < 1e-12);
+    assert!((centres[1] - DVec3::new(0.5, 0.5, 0.0)).length() < 1e-12);
+    // From the centre the shot delivers as painted: the floor's mean unshot radiosity 1/4 over
+    // its unit area, times F = 1/4, times the ceiling's reflectance, into the ceiling; none of
+    // it escapes.
+    let ceiling = solver.hierarchy.object_means(solver.scene)[0].2;
+    for ((&sent, &received), &b) in record.sent.iter().zip(&record.received).zip(&ceiling) {
+        assert!(close(sent, 0.25, 1e-12), "{:?}", record.sent);
+        assert!(close(received, 0.25 * 0.25, 1e-12), "{:?}", record.received);
+        assert!(b > 0.0, "{ceiling:?}");
+    }
+    // The next shot's centroid is not in the pocket (the ceiling's): no second render.
+    solver.step().unwrap();
+    assert_eq!((log.len(), solver.recentred_shots()), (3, 1));
+}
+
+#[test]
+fn without_power_centroids_a_shot_is_never_taken_again() {
+    let (mut solver, log) = pocket_solver(false);
+    solver.step().unwrap();
+    assert_eq!((log.len(), solver.recentred_shots()), (1, 0));
+}
