@@ -15,7 +15,7 @@
 //!   proof is quadratic).
 
 pub use crate::radiosity::hemicube::Culling;
-use crate::radiosity::hemicube::{face_frustum, Shot};
+use crate::radiosity::hemicube::{frame, Shot};
 use crate::scene::Scene;
 
 /// Most polygons a shot may keep for the no-occluder proof to be attempted.
@@ -28,13 +28,10 @@ impl Culling {
         let c = shot.centre;
         let n = shot.normal;
         // Every face's (right, up, forward) axes are the shooter's frame (t, b, n) up to order
-        // and sign ([`face_frustum`]), so each corner's three frame coordinates are taken once
+        // and sign (`face_frustum`), so each corner's three frame coordinates are taken once
         // and each face reads its own from them (a negated dot product is the dot product
         // negated, bit for bit).
-        let (t, b) = {
-            let (r, _, _, _) = face_frustum(shot, 0);
-            (r, n.cross(r))
-        };
+        let (t, b, _) = frame(shot);
         let mut polygons = Vec::new();
         let mut face_polygons: [Vec<u32>; 5] = Default::default();
         for (i, p) in scene.polygons.iter().enumerate() {

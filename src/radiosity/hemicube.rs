@@ -119,7 +119,7 @@ pub fn viewport(face: usize, res: u32) -> (u32, u32, u32, u32) {
 }
 
 /// The shooter frame `(tangent, bitangent, normal)`.
-fn frame(shot: &Shot) -> (DVec3, DVec3, DVec3) {
+pub(crate) fn frame(shot: &Shot) -> (DVec3, DVec3, DVec3) {
     let n = shot.normal;
     let t = (shot.tangent - n * shot.tangent.dot(n)).normalize();
     (t, n.cross(t), n)

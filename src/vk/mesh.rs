@@ -70,7 +70,7 @@ impl Mesh {
     /// The triangles of `scene`'s polygons relative to `origin`, in a buffer named `what`
     /// (the index of each vertex: its polygon).
     pub(crate) fn new(gpu: &Gpu, what: &'static str, scene: &Scene, origin: DVec3) -> Result<Mesh> {
-        Self::of(gpu, what, &scene.polygons, origin)
+        Self::of(gpu, what, scene.polygons.iter(), origin)
     }
 
     /// The triangles of the scene's draw units ([`Scene::draw_units`]), each vertex indexed
@@ -81,14 +81,18 @@ impl Mesh {
         units: &[DrawUnit],
         origin: DVec3,
     ) -> Result<Mesh> {
-        let outlines: Vec<Polygon> = units.iter().map(|u| u.outline.clone()).collect();
-        Self::of(gpu, what, &outlines, origin)
+        Self::of(gpu, what, units.iter().map(|u| &u.outline), origin)
     }
 
-    fn of(gpu: &Gpu, what: &'static str, polygons: &[Polygon], origin: DVec3) -> Result<Mesh> {
+    fn of<'p>(
+        gpu: &Gpu,
+        what: &'static str,
+        polygons: impl ExactSizeIterator<Item = &'p Polygon>,
+        origin: DVec3,
+    ) -> Result<Mesh> {
         let mut vertices = Vec::with_capacity(polygons.len() * 6);
         let mut poly_vertices = Vec::with_capacity(polygons.len());
-        for (i, p) in polygons.iter().enumerate() {
+        for (i, p) in polygons.enumerate() {
             let tris = p.triangles();
             poly_vertices.push((vertices.len() as u32, 3 * tris.len() as u32));
             for t in &tris {
