@@ -79,7 +79,7 @@ EOF
 echo "view_check: view until 8 shots are on screen"
 "$bin" view "$scene" --shots 8 --exit-after-shots 8 --validate --screenshot "$out/view.png" "${size[@]}"
 echo "view_check: render of the same state"
-"$bin" render "$scene" --shots 8 --validate -o "$out/render.png" "${size[@]}" >/dev/null
+"$bin" render "$scene" --shots 8 --validate --supersample 1 -o "$out/render.png" "${size[@]}" >/dev/null
 if cmp -s "$out/view.png" "$out/render.png"; then
     echo "view_check: view.png and render.png are identical"
 elif command -v python3 >/dev/null; then

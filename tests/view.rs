@@ -232,7 +232,17 @@ fn view_of_a_saved_solution_matches_render_of_it() {
         out.contains("screenshot after 8 shots") && out.contains("8 shots, unshot"),
         "{out}"
     );
-    let mut args = vec!["render", &scene, "--solution", &solution, "-o", &rendered];
+    // One sample a pixel, as the viewer draws (render's default is 2 x 2).
+    let mut args = vec![
+        "render",
+        &scene,
+        "--solution",
+        &solution,
+        "-o",
+        &rendered,
+        "--supersample",
+        "1",
+    ];
     args.extend(size);
     let (code, out, err) = miprad(&args);
     assert_eq!(code, 0, "render failed:\n{out}\n{err}");
@@ -281,6 +291,8 @@ fn view_screenshot_matches_render_and_the_x_window() {
         "--shots",
         "8",
         "--validate",
+        "--supersample",
+        "1",
         "-o",
         &rendered_s,
     ];

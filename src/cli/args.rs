@@ -301,21 +301,29 @@ pub(crate) struct ImageArgs {
     /// Do not add the unshot power as an ambient term (Cohen et al. 1988), which is shown by default while the solution is not converged (it vanishes as the solve converges).
     #[arg(long)]
     pub no_ambient: bool,
-    /// Anti-aliasing: K x K samples a pixel, box-filtered (as a path tracer's pixel averages its paths); 1 samples each pixel's centre
-    #[arg(long, value_name = "K", default_value_t = 1)]
-    pub supersample: u32,
+    /// Anti-aliasing: K x K samples a pixel, box-filtered (as a path tracer's pixel averages its paths); 1 samples each pixel's centre [default: 2 for render, 1 for view]
+    #[arg(long, value_name = "K")]
+    pub supersample: Option<u32>,
 }
 
 impl ImageArgs {
-    /// The renderer's settings (no ambient term: it is applied per image, see `ambient`).
-    pub(crate) fn render_settings(&self) -> RenderSettings {
+    /// `render`'s samples a pixel along each axis unless `--supersample` says: 2 x 2 takes the
+    /// Cornell box's image from 2.59 % to 2.15 % block RMS against a path tracer's (the edges'
+    /// coverage), at 160 against 40 ms a 512 x 512 image on lavapipe.
+    pub(crate) const RENDER_SUPERSAMPLE: u32 = 2;
+    /// `view`'s: one sample a pixel, a frame in tens of milliseconds.
+    pub(crate) const VIEW_SUPERSAMPLE: u32 = 1;
+
+    /// The renderer's settings (no ambient term: it is applied per image, see `ambient`), with
+    /// `default_supersample` unless `--supersample` was given.
+    pub(crate) fn render_settings(&self, default_supersample: u32) -> RenderSettings {
         RenderSettings {
             width: self.width,
             height: self.height,
             camera: self.camera,
             show_patches: self.show_patches,
             ambient: None,
-            supersample: self.supersample,
+            supersample: self.supersample.unwrap_or(default_supersample),
         }
     }
 }

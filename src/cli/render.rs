@@ -61,7 +61,8 @@ pub(crate) struct RenderArgs {
     pub path_traced: Option<u32>,
     /// After writing the image (.exr), compare it with IMAGE.exr (the same view and size, e.g.
     /// from --path-traced): print the RMS and the mean of the relative difference of luminance
-    /// over 8 x 8-pixel blocks, leaving out the blocks that hold a light and the dark ones.
+    /// over 8 x 8-pixel blocks, leaving out the blocks that hold a light, the dark ones and
+    /// those on the view's outline (a pixel of IMAGE.exr that sees nothing).
     #[arg(long, value_name = "IMAGE.exr", conflicts_with = "camera_path")]
     pub compare: Option<PathBuf>,
 }
@@ -424,11 +425,13 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             )
         })?;
         println!(
-            "compared with {} over {} blocks of 8 x 8 ({} with a light or dark left out): RMS \
-             relative difference of luminance {:.2} %, mean {:+.2} %, mean luminance ratio {:.4}",
+            "compared with {} over {} blocks of 8 x 8 ({} with a light or dark and {} on the \
+             view's outline left out): RMS relative difference of luminance {:.2} %, mean \
+             {:+.2} %, mean luminance ratio {:.4}",
             path.display(),
             c.blocks,
             c.left_out,
+            c.outline,
             100.0 * c.rms,
             100.0 * c.mean,
             c.mean_ratio
@@ -440,7 +443,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
 /// `--path-traced`: the view by the CPU path tracer, written to the output.
 fn render_path_traced(args: &RenderArgs, paths: u32) -> Result<()> {
     let (scene, _) = args.solve.load(&args.scene)?;
-    let camera = miprad::render::camera_for(&scene, args.image.render_settings().camera);
+    let camera = miprad::render::camera_for(&scene, args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE).camera);
     let t = std::time::Instant::now();
     let img = miprad::reference::path::render(
         &scene,
@@ -497,7 +500,7 @@ fn render_solved(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()> {
         &gpu,
         scene,
         &session.solver.hierarchy,
-        &args.image.render_settings(),
+        &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE),
     )?;
     let mut written = Vec::new();
     while !session.solver.done() {
@@ -600,7 +603,7 @@ fn render_saved(args: &RenderArgs, solution: &Path, cameras: Option<&[Camera]>) 
         None => None,
     };
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
-    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings())?;
+    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE))?;
     renderer.set_ambient(args.image.ambient(&scene, &hierarchy));
     write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
@@ -617,7 +620,7 @@ fn render_reference(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()>
     let reference = args.reference.solve(&scene, &args.output)?;
     let hierarchy = difference::reference_hierarchy(&scene, &reference)?;
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
-    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings())?;
+    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE))?;
     write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
     Ok(())
@@ -648,7 +651,7 @@ fn write_difference(
         ambient: None,
         // One sample a pixel: a pixel holds its patch's colour exactly.
         supersample: 1,
-        ..args.image.render_settings()
+        ..args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE)
     };
     let img = render_image(gpu, scene, &colours, &settings)?;
     miprad::session::check_validation(gpu)?;

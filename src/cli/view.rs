@@ -129,7 +129,7 @@ pub(crate) fn view(args: &ViewArgs) -> Result<()> {
         &gpu,
         scene,
         source.hierarchy(),
-        &args.image.render_settings(),
+        &args.image.render_settings(ImageArgs::VIEW_SUPERSAMPLE),
     )?;
     let (lo, hi) = scene.bounds();
     let pivot = if lo.is_finite() && hi.is_finite() {
@@ -356,7 +356,11 @@ impl ViewApp<'_> {
                 camera: Some(camera),
                 show_patches: self.args.image.show_patches,
                 ambient: None,
-                supersample: self.args.image.supersample,
+                supersample: self
+                    .args
+                    .image
+                    .supersample
+                    .unwrap_or(ImageArgs::VIEW_SUPERSAMPLE),
             };
             let r = Renderer::new(&self.gpu, self.scene, self.source.hierarchy(), &rs)?;
             self.renderer = Some(((w, h), r));

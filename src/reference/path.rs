@@ -393,15 +393,22 @@ pub fn render(
 /// Two images of one view compared over `block x block`-pixel blocks of luminance
 /// (Rec. 709 weights): the RMS and the mean of `ours / theirs - 1` over the blocks, leaving out
 /// the blocks that hold a light (a pixel above 10 times the median pixel's luminance in
-/// `theirs`: its edge measures anti-aliasing, not radiosity) and the dark ones (mean under
-/// 1e-3 of the median), and the ratio of the two images' mean luminance over the blocks kept.
+/// `theirs`: its edge measures anti-aliasing, not radiosity), the dark ones (mean under 1e-3
+/// of the median), and those that hold the view's outline (a pixel of `theirs` that sees
+/// nothing, luminance exactly 0, beside lit ones: how much of the edge pixels a surface
+/// covers is anti-aliasing too, and a block mostly empty turns a sliver's coverage into a
+/// relative error of up to 100 %), and the ratio of the two images' mean luminance over the
+/// blocks kept.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ImageComparison {
     pub rms: f64,
     pub mean: f64,
     pub mean_ratio: f64,
     pub blocks: usize,
+    /// Blocks left out for a light or for being dark.
     pub left_out: usize,
+    /// Blocks left out for holding the view's outline.
+    pub outline: usize,
 }
 
 /// See [`ImageComparison`]. `None` when the sizes differ or no block is kept.
@@ -419,16 +426,17 @@ pub fn compare_images(
     let mut all: Vec<f64> = theirs.radiance.iter().map(|&p| lum(p)).collect();
     all.sort_by(f64::total_cmp);
     let median = all[all.len() / 2];
-    let (mut sq, mut sum, mut n, mut left_out, mut so, mut st) =
-        (0.0, 0.0, 0usize, 0usize, 0.0, 0.0);
+    let (mut sq, mut sum, mut n, mut left_out, mut outline, mut so, mut st) =
+        (0.0, 0.0, 0usize, 0usize, 0usize, 0.0, 0.0);
     for by in 0..theirs.height / block {
         for bx in 0..theirs.width / block {
-            let (mut a, mut b, mut light) = (0.0, 0.0, false);
+            let (mut a, mut b, mut light, mut empty) = (0.0, 0.0, false, false);
             for y in by * block..(by + 1) * block {
                 for x in bx * block..(bx + 1) * block {
                     let i = (y * theirs.width + x) as usize;
                     let l = lum(theirs.radiance[i]);
                     light |= l > 10.0 * median;
+                    empty |= l == 0.0;
                     a += lum(ours.radiance[i]);
                     b += l;
                 }
@@ -436,6 +444,10 @@ pub fn compare_images(
             let pixels = f64::from(block * block);
             if light || b / pixels < 1e-3 * median {
                 left_out += 1;
+                continue;
+            }
+            if empty {
+                outline += 1;
                 continue;
             }
             let e = a / b - 1.0;
@@ -452,6 +464,7 @@ pub fn compare_images(
         mean_ratio: so / st,
         blocks: n,
         left_out,
+        outline,
     })
 }
 
@@ -694,9 +707,10 @@ mod tests {
     }
 
     /// The block comparison: an image against itself is exact; ten percent brighter everywhere
-    /// is 10 % in RMS and mean; a block holding a light is left out.
+    /// is 10 % in RMS and mean; a block holding a light is left out, and one holding the
+    /// view's outline (a pixel that sees nothing beside lit ones).
     #[test]
-    fn image_comparison_measures_blocks_and_leaves_out_lights() {
+    fn image_comparison_measures_blocks_and_leaves_out_lights_and_the_outline() {
         let flat = |v: f32| crate::render::Image {
             width: 16,
             height: 16,
@@ -717,7 +731,25 @@ mod tests {
         let mut lit = flat(1.0);
         lit.radiance[0] = [100.0; 3];
         let d = compare_images(&b, &lit, 8).unwrap();
-        assert_eq!((d.blocks, d.left_out), (3, 1));
+        assert_eq!((d.blocks, d.left_out, d.outline), (3, 1, 0));
+        // A sliver at the outline: the last block's top row sees nothing in theirs, and ours
+        // covers it (coverage, 1/8 of the block off): that block is left out, not counted.
+        let mut rim = flat(1.0);
+        for x in 8..16 {
+            rim.radiance[8 * 16 + x] = [0.0; 3];
+        }
+        let e = compare_images(&a, &rim, 8).unwrap();
+        assert_eq!((e.blocks, e.left_out, e.outline), (3, 0, 1));
+        assert_eq!((e.rms, e.mean), (0.0, 0.0));
+        // A block entirely black in theirs is dark, not outline.
+        let mut hole = flat(1.0);
+        for y in 0..8 {
+            for x in 0..8 {
+                hole.radiance[y * 16 + x] = [0.0; 3];
+            }
+        }
+        let f = compare_images(&a, &hole, 8).unwrap();
+        assert_eq!((f.blocks, f.left_out, f.outline), (3, 1, 0));
         assert!(compare_images(&a, &flat(1.0), 0).is_none());
     }
 
