@@ -318,7 +318,11 @@ pub struct Solver<'s, H: Hemicube> {
     pub left_out: LeftOutCounts,
     /// Distance below which a point counts as on a plane (as the hemicube's clip offset).
     plane_eps: f64,
-    /// Vertices of all polygons as the hemicube draws them (3 per triangle drawn).
+    /// Per polygon, the draw unit that draws it ([`Scene::draw_units`]: a polygon the loader
+    /// cut is drawn whole), and per unit its vertices (3 per triangle drawn).
+    unit_of: Vec<u32>,
+    unit_vertices: Vec<u64>,
+    /// Vertices of all units as the hemicube draws them.
     vertices_total: u64,
 }
 
@@ -348,6 +352,15 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 *m += p.area * r / total_area;
             }
         }
+        let units = scene.draw_units();
+        let mut unit_of = vec![0u32; scene.polygons.len()];
+        for (i, u) in units.iter().enumerate() {
+            unit_of[u.first..u.first + u.count].fill(i as u32);
+        }
+        let unit_vertices: Vec<u64> = units
+            .iter()
+            .map(|u| 3 * u.outline.triangle_count() as u64)
+            .collect();
         let mut decoder = Decoder::new(&hierarchy)?;
         decoder.set_acos(settings.acos);
         decoder.set_gaps(settings.closure);
@@ -374,9 +387,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             history: Vec::new(),
             left_out: LeftOutCounts::default(),
             plane_eps: 1e-7 * scene.diagonal(),
-            vertices_total: (0..scene.polygons.len())
-                .map(|p| vertex_count(scene, p))
-                .sum(),
+            vertices_total: unit_vertices.iter().sum(),
+            unit_of,
+            unit_vertices,
         })
     }
 
@@ -566,11 +579,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 self.left_out.polygons_culled += c.culled as u64;
                 let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
                 self.left_out.faces_skipped += 5 - faces_drawn;
-                let drawn: u64 = c
-                    .polygons
-                    .iter()
-                    .map(|&p| vertex_count(self.scene, p as usize))
-                    .sum();
+                // The units drawn: those with a kept piece (the kept polygons are in scene
+                // order, so a unit's pieces are adjacent).
+                let mut drawn = 0u64;
+                let mut last = None;
+                for &p in &c.polygons {
+                    let u = self.unit_of[p as usize];
+                    if last != Some(u) {
+                        drawn += self.unit_vertices[u as usize];
+                        last = Some(u);
+                    }
+                }
                 self.left_out.vertices_culled += (self.vertices_total - drawn) * faces_drawn;
                 if c.no_occluder && self.settings.variant.needs_occlusion() {
                     self.left_out.occlusion_passes_skipped += 1;
@@ -891,11 +910,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     pub fn last_links(&self) -> &[Link] {
         &self.links
     }
-}
-
-/// Vertices the hemicube draws for polygon `p` (3 per triangle of `Polygon::triangles`).
-fn vertex_count(scene: &Scene, p: usize) -> u64 {
-    3 * scene.polygons[p].triangle_count() as u64
 }
 
 #[cfg(test)]

@@ -576,3 +576,58 @@ fn without_power_centroids_a_shot_is_never_taken_again() {
     solver.step().unwrap();
     assert_eq!((log.len(), solver.recentred_shots()), (1, 0));
 }
+
+/// The left-out count of vertices counts what the hemicube draws: a polygon the loader cut is
+/// drawn whole, so its pieces count as one outline's vertices, once.
+#[test]
+fn vertices_left_out_count_cut_polygons_as_drawn_whole() {
+    let loaded = Scene::from_polygons(
+        "strip",
+        vec![
+            // The emitter, facing down at z = 1.
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                [0.5; 3],
+                [1.0; 3],
+            ),
+            // A square below it, facing up: drawn.
+            quad(
+                [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
+                [0.5; 3],
+                [0.0; 3],
+            ),
+            // A 4 x 1 strip above the emitter's plane: cut into pieces, culled as one quad.
+            quad(
+                [[-2., 0., 2.], [2., 0., 2.], [2., 1., 2.], [-2., 1., 2.]],
+                [0.5; 3],
+                [0.0; 3],
+            ),
+        ],
+        vec!["o".into()],
+    );
+    let scene = loaded.split_elongated(2.0, 0.0);
+    let pieces = scene.polygons.len() - 2;
+    assert!(pieces >= 2, "the strip is cut ({pieces} pieces)");
+    let mut s = settings(&scene, 2.0);
+    s.hierarchy.leave_out = true;
+    let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        g.fill(0..R, 0..R, pixel(1, NodeId::ROOT, 0.25));
+        g
+    });
+    let (mut solver, log) = make_solver(&scene, s, fake);
+    solver.step().unwrap().unwrap();
+    let request = &log.requests()[0];
+    assert_eq!(request.shot.polygon, 0);
+    let culling = request.culling.as_ref().expect("a culled render");
+    // The square is kept, no piece of the strip is.
+    assert!(culling.polygons.contains(&1), "{culling:?}");
+    assert!((2..2 + pieces as u32).all(|p| !culling.polygons.contains(&p)));
+    // Three units of two triangles each: the emitter, the square, the strip whole. Counted
+    // piece by piece the strip alone would be `6 * pieces`.
+    let total = 3 * 6u64;
+    let kept = 6 * (1 + u64::from(culling.polygons.contains(&0)));
+    let faces = culling.faces().iter().filter(|&&f| f).count() as u64;
+    assert!(faces > 0);
+    assert_eq!(solver.left_out.vertices_culled, (total - kept) * faces);
+}
