@@ -145,6 +145,11 @@ pub struct Decoder {
     acos_table: Option<AcosTable>,
     /// Whether gaps are linked (on by default; off reproduces the paper's decode).
     gaps: bool,
+    /// Per seen node before the gaps (when gaps are linked), the same-level neighbours
+    /// (bit `k` for direction `k` of [`NEIGHBOURS`]) that faced the shooter and were not
+    /// touched when the gaps were looked for: the only ones the occlusion test must look at
+    /// again, since a shot's stamps are only ever added.
+    occlusion_candidates: Vec<u8>,
 }
 
 impl Decoder {
@@ -163,6 +168,7 @@ impl Decoder {
             gap_stamp: try_vec(n, 0, "decode scratch")?,
             acos_table: None,
             gaps: true,
+            occlusion_candidates: Vec::new(),
         })
     }
 
@@ -290,6 +296,7 @@ impl Decoder {
                 a = parent;
             }
         }
+        self.occlusion_candidates.clear();
         if self.gaps && variant != Variant::Hemicube {
             stats.fill_ins += self.link_gaps(readback, shot, hierarchy, scene);
         }
@@ -339,7 +346,10 @@ impl Decoder {
             let partial = !gap
                 && occlusion
                 && variant.needs_occlusion()
-                && self.partially_occluded(poly, node, shot, hierarchy, scene);
+                && match self.occlusion_candidates.get(i) {
+                    Some(&mask) => self.any_untouched(poly, node, mask, hierarchy),
+                    None => self.partially_occluded(poly, node, shot, hierarchy, scene),
+                };
             if partial {
                 stats.partial += 1;
             }
@@ -451,19 +461,29 @@ impl Decoder {
         let width = 3 * readback.res as usize;
         let mut faces = None;
         let mut found = 0;
-        for i in 0..self.seen.len() {
+        let before = self.seen.len();
+        self.occlusion_candidates.resize(before, 0);
+        for i in 0..before {
             let (poly, node, _) = self.seen[i];
             if node.level == 0 {
                 continue;
             }
             let polygon = &scene.polygons[poly];
-            for m in same_level_neighbours(node) {
-                let gm = h.global_index(poly, m);
-                if self.touched(poly, m, h) || h.area_at(gm) <= 0.0 {
+            for (k, m) in NEIGHBOURS
+                .iter()
+                .enumerate()
+                .filter_map(|(k, &d)| Some((k, neighbour(node, d)?)))
+            {
+                if self.touched(poly, m, h) {
                     continue;
                 }
                 let c = m.centre(polygon);
                 if !faces_shooter(polygon, c, shot) {
+                    continue;
+                }
+                self.occlusion_candidates[i] |= 1 << k;
+                let gm = h.global_index(poly, m);
+                if h.area_at(gm) <= 0.0 {
                     continue;
                 }
                 let faces = faces.get_or_insert_with(|| face_matrices(shot));
@@ -522,6 +542,15 @@ impl Decoder {
             .any(|m| faces_shooter(polygon, m.centre(polygon), shot) && !self.touched(poly, m, h))
     }
 
+    /// [`Decoder::partially_occluded`] from the neighbours `mask` names, the ones that faced
+    /// the shooter and were untouched when the gaps were looked for: one of them is untouched
+    /// still.
+    fn any_untouched(&self, poly: usize, node: NodeId, mask: u8, h: &Hierarchy) -> bool {
+        NEIGHBOURS.iter().enumerate().any(|(k, &d)| {
+            mask & (1 << k) != 0 && neighbour(node, d).is_some_and(|m| !self.touched(poly, m, h))
+        })
+    }
+
     /// The node, an ancestor or a descendant was seen this shot.
     #[inline]
     fn touched(&self, poly: usize, node: NodeId, h: &Hierarchy) -> bool {
@@ -540,15 +569,20 @@ impl Decoder {
     }
 }
 
+/// The directions of a node's same-level neighbours, in the order they are tried.
+const NEIGHBOURS: [(i64, i64); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
+
+/// The same-level neighbour of `node` in direction `(dx, dy)`, if it lies inside its polygon's
+/// square.
+fn neighbour(node: NodeId, (dx, dy): (i64, i64)) -> Option<NodeId> {
+    let n = 1i64 << node.level;
+    let (nx, ny) = (i64::from(node.x) + dx, i64::from(node.y) + dy);
+    (nx >= 0 && ny >= 0 && nx < n && ny < n).then(|| NodeId::new(node.level, nx as u32, ny as u32))
+}
+
 /// The up to four same-level neighbours of `node` inside its polygon's square.
 fn same_level_neighbours(node: NodeId) -> impl Iterator<Item = NodeId> {
-    let n = 1i64 << node.level;
-    let (x, y) = (i64::from(node.x), i64::from(node.y));
-    [(-1, 0), (1, 0), (0, -1), (0, 1)]
-        .into_iter()
-        .map(move |(dx, dy)| (x + dx, y + dy))
-        .filter(move |&(nx, ny)| nx >= 0 && ny >= 0 && nx < n && ny < n)
-        .map(move |(nx, ny)| NodeId::new(node.level, nx as u32, ny as u32))
+    NEIGHBOURS.into_iter().filter_map(move |d| neighbour(node, d))
 }
 
 /// `polygon` crosses the segment from `eye` to `c`, short of `c` (it hides `c`): the segment
