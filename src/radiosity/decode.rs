@@ -582,7 +582,9 @@ fn neighbour(node: NodeId, (dx, dy): (i64, i64)) -> Option<NodeId> {
 
 /// The up to four same-level neighbours of `node` inside its polygon's square.
 fn same_level_neighbours(node: NodeId) -> impl Iterator<Item = NodeId> {
-    NEIGHBOURS.into_iter().filter_map(move |d| neighbour(node, d))
+    NEIGHBOURS
+        .into_iter()
+        .filter_map(move |d| neighbour(node, d))
 }
 
 /// `polygon` crosses the segment from `eye` to `c`, short of `c` (it hides `c`): the segment

@@ -581,30 +581,15 @@ fn without_power_centroids_a_shot_is_never_taken_again() {
 /// drawn whole, so its pieces count as one outline's vertices, once.
 #[test]
 fn vertices_left_out_count_cut_polygons_as_drawn_whole() {
-    let loaded = Scene::from_polygons(
-        "strip",
-        vec![
-            // The emitter, facing down at z = 1.
-            quad(
-                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
-                [0.5; 3],
-                [1.0; 3],
-            ),
-            // A square below it, facing up: drawn.
-            quad(
-                [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]],
-                [0.5; 3],
-                [0.0; 3],
-            ),
-            // A 4 x 1 strip above the emitter's plane: cut into pieces, culled as one quad.
-            quad(
-                [[-2., 0., 2.], [2., 0., 2.], [2., 1., 2.], [-2., 1., 2.]],
-                [0.5; 3],
-                [0.0; 3],
-            ),
-        ],
-        vec!["o".into()],
-    );
+    // The emitter facing down at z = 1, a square below it (drawn), and a 4 x 1 strip above the
+    // emitter's plane: cut into pieces, culled as one quad.
+    let mut polygons = facing_squares([0.5; 3], [1.0; 3], [0.5; 3]).polygons;
+    polygons.push(quad(
+        [[-2., 0., 2.], [2., 0., 2.], [2., 1., 2.], [-2., 1., 2.]],
+        [0.5; 3],
+        [0.0; 3],
+    ));
+    let loaded = Scene::from_polygons("strip", polygons, vec!["o".into()]);
     let scene = loaded.split_elongated(2.0, 0.0);
     let pieces = scene.polygons.len() - 2;
     assert!(pieces >= 2, "the strip is cut ({pieces} pieces)");
