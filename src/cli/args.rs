@@ -314,6 +314,11 @@ impl ImageArgs {
     /// `view`'s: one sample a pixel, a frame in tens of milliseconds.
     pub(crate) const VIEW_SUPERSAMPLE: u32 = 1;
 
+    /// [`ImageArgs::render_settings`] as `render` takes them.
+    pub(crate) fn for_render(&self) -> RenderSettings {
+        self.render_settings(Self::RENDER_SUPERSAMPLE)
+    }
+
     /// The renderer's settings (no ambient term: it is applied per image, see `ambient`), with
     /// `default_supersample` unless `--supersample` was given.
     pub(crate) fn render_settings(&self, default_supersample: u32) -> RenderSettings {

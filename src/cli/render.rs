@@ -443,12 +443,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
 /// `--path-traced`: the view by the CPU path tracer, written to the output.
 fn render_path_traced(args: &RenderArgs, paths: u32) -> Result<()> {
     let (scene, _) = args.solve.load(&args.scene)?;
-    let camera = miprad::render::camera_for(
-        &scene,
-        args.image
-            .render_settings(ImageArgs::RENDER_SUPERSAMPLE)
-            .camera,
-    );
+    let camera = miprad::render::camera_for(&scene, args.image.for_render().camera);
     let t = std::time::Instant::now();
     let img = miprad::reference::path::render(
         &scene,
@@ -505,7 +500,7 @@ fn render_solved(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()> {
         &gpu,
         scene,
         &session.solver.hierarchy,
-        &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE),
+        &args.image.for_render(),
     )?;
     let mut written = Vec::new();
     while !session.solver.done() {
@@ -608,12 +603,7 @@ fn render_saved(args: &RenderArgs, solution: &Path, cameras: Option<&[Camera]>) 
         None => None,
     };
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
-    let mut renderer = Renderer::new(
-        &gpu,
-        &scene,
-        &hierarchy,
-        &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE),
-    )?;
+    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.for_render())?;
     renderer.set_ambient(args.image.ambient(&scene, &hierarchy));
     write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
@@ -630,12 +620,7 @@ fn render_reference(args: &RenderArgs, cameras: Option<&[Camera]>) -> Result<()>
     let reference = args.reference.solve(&scene, &args.output)?;
     let hierarchy = difference::reference_hierarchy(&scene, &reference)?;
     let gpu = miprad::session::open_gpu(&args.solve.device.desc())?;
-    let mut renderer = Renderer::new(
-        &gpu,
-        &scene,
-        &hierarchy,
-        &args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE),
-    )?;
+    let mut renderer = Renderer::new(&gpu, &scene, &hierarchy, &args.image.for_render())?;
     write_views(&gpu, &mut renderer, &scene, &hierarchy, args, cameras)?;
     print_timing(&renderer, args);
     Ok(())
@@ -666,7 +651,7 @@ fn write_difference(
         ambient: None,
         // One sample a pixel: a pixel holds its patch's colour exactly.
         supersample: 1,
-        ..args.image.render_settings(ImageArgs::RENDER_SUPERSAMPLE)
+        ..args.image.for_render()
     };
     let img = render_image(gpu, scene, &colours, &settings)?;
     miprad::session::check_validation(gpu)?;
