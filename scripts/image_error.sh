@@ -5,7 +5,8 @@
 # (default target/image-cache); then the default solve is rendered at 1, 2 (render's default)
 # and 4 samples a pixel, and each image compared over 8 x 8-pixel blocks of luminance
 # (`render --compare`: blocks holding the light, dark ones and those on the view's outline left
-# out). Prints one comparison line per sampling.
+# out). Prints one comparison line per sampling, and writes each comparison's block map
+# ($CACHE/map-K.png: red where ours is brighter, blue darker, full colour at 10 %, grey left out).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE=${CACHE:-target/image-cache}
@@ -20,6 +21,6 @@ if [ ! -f "$TRACED" ]; then
 fi
 for k in 1 2 4; do
     echo "--supersample $k:"
-    "$M" render "$SCENE" -o "$CACHE/ours-$k.exr" --supersample "$k" --compare "$TRACED" |
-        grep -E '^(image|compared)'
+    "$M" render "$SCENE" -o "$CACHE/ours-$k.exr" --supersample "$k" --compare "$TRACED" \
+        --compare-map "$CACHE/map-$k.png" --difference-scale 0.1 | grep -E '^(image|compared)'
 done

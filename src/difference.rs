@@ -307,6 +307,41 @@ pub fn difference(
     ))
 }
 
+/// A `width x height` false-colour image of per-block relative differences
+/// ([`crate::reference::path::compare_blocks`]: `block x block` pixels each, row by row):
+/// each block in [`colour`] at `full_scale`, a block left out (`None`) and the pixels past the
+/// last whole block in [`DARK_COLOUR`], as linear radiance (a PNG at exposure 0 holds the
+/// colours exactly).
+pub fn block_map(
+    width: u32,
+    height: u32,
+    block: u32,
+    errors: &[Option<f64>],
+    full_scale: f64,
+) -> Image {
+    let linear = |c: Rgb| c.map(|v| srgb_decode(v) as f32);
+    let columns = width.checked_div(block).unwrap_or(0);
+    let rows = height.checked_div(block).unwrap_or(0);
+    let mut radiance = Vec::with_capacity(width as usize * height as usize);
+    for y in 0..height {
+        for x in 0..width {
+            let (bx, by) = (x / block.max(1), y / block.max(1));
+            let e = (bx < columns && by < rows)
+                .then(|| errors.get((by * columns + bx) as usize).copied().flatten())
+                .flatten();
+            radiance.push(linear(match e {
+                Some(d) => colour(d, full_scale),
+                None => DARK_COLOUR,
+            }));
+        }
+    }
+    Image {
+        width,
+        height,
+        radiance,
+    }
+}
+
 /// `img` with a colour bar below it: `max(4, height / 16)` rows running from full blue
 /// (`-full_scale`, left) through white (0, the middle) to full red (`+full_scale`, right), in
 /// the linear radiance the renderer writes (so a PNG at exposure 0 holds the colours exactly).
@@ -332,6 +367,24 @@ pub fn with_colour_bar(img: &Image, full_scale: f64) -> Image {
 mod tests {
     use super::*;
     use crate::render::srgb_encode;
+
+    /// Two by one blocks of 2 x 2 pixels and a column past the last whole block: each block in
+    /// its colour, the left-out one and the extra column grey.
+    #[test]
+    fn the_block_map_colours_each_block_and_greys_the_rest() {
+        let img = block_map(5, 2, 2, &[Some(0.1), None], 0.2);
+        assert_eq!((img.width, img.height, img.radiance.len()), (5, 2, 10));
+        let want = |c: Rgb| c.map(|v| srgb_decode(v) as f32);
+        for y in 0..2 {
+            for x in 0..5 {
+                let expected = match x {
+                    0 | 1 => want(colour(0.1, 0.2)),
+                    _ => want(DARK_COLOUR),
+                };
+                assert_eq!(img.radiance[y * 5 + x], expected, "{x}, {y}");
+            }
+        }
+    }
 
     #[test]
     fn colours_run_from_blue_through_white_to_red() {

@@ -1106,6 +1106,7 @@ fn a_path_traced_image_compares_with_a_solve_s() {
     );
 
     let ours = dir.join("ours.exr");
+    let map = dir.join("map.png");
     let (code, stdout, stderr) = Miprad::new()
         .arg("render")
         .arg(&obj)
@@ -1114,8 +1115,15 @@ fn a_path_traced_image_compares_with_a_solve_s() {
         .args(size)
         .args(["--camera", &inside_camera(), "--validate", "--compare"])
         .arg(&traced)
+        .arg("--compare-map")
+        .arg(&map)
         .output();
     assert_eq!(code, 0, "{stderr}");
+    // The block map: the image's size and a colour bar of max(4, 32 / 16) rows below.
+    let reader = png::Decoder::new(std::fs::File::open(&map).expect("the block map"))
+        .read_info()
+        .expect("png header");
+    assert_eq!((reader.info().width, reader.info().height), (48, 36));
     let line = stdout
         .lines()
         .find(|l| l.starts_with("compared with"))

@@ -65,6 +65,11 @@ pub(crate) struct RenderArgs {
     /// those on the view's outline (a pixel of IMAGE.exr that sees nothing).
     #[arg(long, value_name = "IMAGE.exr", conflicts_with = "camera_path")]
     pub compare: Option<PathBuf>,
+    /// With --compare: also write the blocks' relative differences as a false-colour PNG: red
+    /// where ours is brighter, blue where darker, white where equal, full colour at
+    /// --difference-scale; grey: the blocks left out; a colour bar below
+    #[arg(long, value_name = "FILE.png", requires = "compare")]
+    pub compare_map: Option<PathBuf>,
 }
 
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
@@ -122,8 +127,8 @@ pub(crate) struct ReferenceArgs {
         conflicts_with = "camera_path"
     )]
     pub difference: Option<PathBuf>,
-    #[arg(long, value_name = "F", requires = "difference", help = format!(
-        "With --difference: the relative difference shown in full colour [default: {} (20 %)]",
+    #[arg(long, value_name = "F", help = format!(
+        "With --difference or --compare-map: the relative difference shown in full colour [default: {} (20 %)]",
         DEFAULT_FULL_SCALE))]
     pub difference_scale: Option<f64>,
     /// With --difference: also write every reference patch as a CSV row (polygon, object,
@@ -353,7 +358,16 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
         }
     }
     if let Some(f) = args.reference.difference_scale {
+        if args.reference.difference.is_none() && args.compare_map.is_none() {
+            bail!("--difference-scale needs --difference or --compare-map");
+        }
         difference::check_full_scale(f)?;
+    }
+    if let Some(m) = &args.compare_map {
+        check_output_path(m)?;
+        if m == &args.output || Some(m) == args.reference.difference.as_ref() {
+            bail!("--compare-map {} is also an output image", m.display());
+        }
     }
     if let Some(p) = &args.reference.patch_errors {
         miprad::output::check_writable(p)?;
@@ -414,8 +428,9 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
     }
     if let Some((path, theirs)) = compare_with {
         let ours = read_exr(&args.output)?;
-        let c = miprad::reference::path::compare_images(&ours, &theirs, 8).ok_or_else(|| {
-            anyhow!(
+        let (c, blocks) =
+            miprad::reference::path::compare_blocks(&ours, &theirs, 8).ok_or_else(|| {
+                anyhow!(
                 "--compare {}: {}x{} against {}x{}, or no 8 x 8 block both lit and free of a light",
                 path.display(),
                 ours.width,
@@ -423,7 +438,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
                 theirs.width,
                 theirs.height
             )
-        })?;
+            })?;
         println!(
             "compared with {} over {} blocks of 8 x 8 ({} with a light or dark and {} on the \
              view's outline left out): RMS relative difference of luminance {:.2} %, mean \
@@ -436,6 +451,19 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             100.0 * c.mean,
             c.mean_ratio
         );
+        if let Some(m) = &args.compare_map {
+            let scale = args
+                .reference
+                .difference_scale
+                .unwrap_or(DEFAULT_FULL_SCALE);
+            let map = difference::block_map(ours.width, ours.height, 8, &blocks, scale);
+            write_image(m, &difference::with_colour_bar(&map, scale), 0.0)?;
+            println!(
+                "wrote {} (the blocks: red ours brighter, blue darker, full colour at {} %; grey: left out)",
+                m.display(),
+                100.0 * scale
+            );
+        }
     }
     Ok(())
 }

@@ -417,9 +417,21 @@ pub fn compare_images(
     theirs: &crate::render::Image,
     block: u32,
 ) -> Option<ImageComparison> {
+    compare_blocks(ours, theirs, block).map(|(c, _)| c)
+}
+
+/// [`compare_images`] and every block's `ours / theirs - 1`, row by row of blocks
+/// (`width / block` a row), `None` for a block left out.
+pub fn compare_blocks(
+    ours: &crate::render::Image,
+    theirs: &crate::render::Image,
+    block: u32,
+) -> Option<(ImageComparison, Vec<Option<f64>>)> {
     if ours.width != theirs.width || ours.height != theirs.height || block == 0 {
         return None;
     }
+    let mut errors =
+        Vec::with_capacity(((theirs.width / block) * (theirs.height / block)) as usize);
     let lum = |p: [f32; 3]| {
         0.2126 * f64::from(p[0]) + 0.7152 * f64::from(p[1]) + 0.0722 * f64::from(p[2])
     };
@@ -444,13 +456,16 @@ pub fn compare_images(
             let pixels = f64::from(block * block);
             if light || b / pixels < 1e-3 * median {
                 left_out += 1;
+                errors.push(None);
                 continue;
             }
             if empty {
                 outline += 1;
+                errors.push(None);
                 continue;
             }
             let e = a / b - 1.0;
+            errors.push(Some(e));
             sq += e * e;
             sum += e;
             n += 1;
@@ -458,13 +473,16 @@ pub fn compare_images(
             st += b;
         }
     }
-    (n > 0).then(|| ImageComparison {
-        rms: (sq / n as f64).sqrt(),
-        mean: sum / n as f64,
-        mean_ratio: so / st,
-        blocks: n,
-        left_out,
-        outline,
+    (n > 0).then(|| {
+        let c = ImageComparison {
+            rms: (sq / n as f64).sqrt(),
+            mean: sum / n as f64,
+            mean_ratio: so / st,
+            blocks: n,
+            left_out,
+            outline,
+        };
+        (c, errors)
     })
 }
 
