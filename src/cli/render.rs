@@ -461,7 +461,7 @@ pub(crate) fn render(args: &RenderArgs) -> Result<()> {
             println!(
                 "wrote {} (the blocks: red ours brighter, blue darker, full colour at {} %; grey: left out)",
                 m.display(),
-                100.0 * scale
+                (1e4 * scale).round() / 100.0
             );
         }
     }
