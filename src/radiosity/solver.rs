@@ -353,10 +353,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             }
         }
         let units = scene.draw_units();
-        let mut unit_of = vec![0u32; scene.polygons.len()];
-        for (i, u) in units.iter().enumerate() {
-            unit_of[u.first..u.first + u.count].fill(i as u32);
-        }
+        let unit_of = scene.unit_of_polygons(&units);
         let unit_vertices: Vec<u64> = units
             .iter()
             .map(|u| 3 * u.outline.triangle_count() as u64)

@@ -320,6 +320,15 @@ impl Scene {
         }
     }
 
+    /// Per polygon, the index in `units` ([`Scene::draw_units`]) of the unit that draws it.
+    pub fn unit_of_polygons(&self, units: &[DrawUnit]) -> Vec<u32> {
+        let mut unit_of = vec![0u32; self.polygons.len()];
+        for (i, u) in units.iter().enumerate() {
+            unit_of[u.first..u.first + u.count].fill(i as u32);
+        }
+        unit_of
+    }
+
     /// The units the hemicube draws, covering every polygon once in order: each cut polygon
     /// whole (its pieces take their IDs from where a pixel falls along the cut), every other
     /// polygon by itself, without the stitches that closed the T-junctions with pieces (a

@@ -169,10 +169,7 @@ impl VkHemicube {
         let diag = (hi - lo).length().max(f64::MIN_POSITIVE);
         let units = scene.draw_units();
         let mesh = Mesh::units(gpu, "hemicube vertices", &units, origin)?;
-        let mut unit_of = vec![0u32; scene.polygons.len()];
-        for (i, u) in units.iter().enumerate() {
-            unit_of[u.first..u.first + u.count].fill(i as u32);
-        }
+        let unit_of = scene.unit_of_polygons(&units);
         let polys: Vec<PolyGpu> = scene
             .polygons
             .iter()
