@@ -33,7 +33,7 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -389,6 +389,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.u8(accel_code(s.accel));
     o.flag(s.closure);
     o.flag(s.power_centroid);
+    o.u8(s.refine_links);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -453,6 +454,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         },
         closure: r.flag("closure")?,
         power_centroid: r.flag("power centroid")?,
+        refine_links: r.u8()?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;
@@ -825,6 +827,7 @@ impl Solution {
                 covered: 0.0,
                 // Not saved: the restored shots' levels are unknown.
                 links_by_level: [0; crate::radiosity::decode::LINK_LEVELS],
+                refined: 0,
             };
             let decode = DecodeStats {
                 covered: r.f64()?,

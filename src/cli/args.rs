@@ -129,6 +129,9 @@ pub(crate) struct SolveArgs {
     /// Shoot from each node's centre with its mean radiosity (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket, with the links near the node weighted by where that power lies (a block's foot gets the lit floor beside it, not the floor's mean with the part under the block).
     #[arg(long)]
     pub centre_shots: bool,
+    /// Receive an unoccluded link at finer nodes where its analytic form factor varies by more than a tenth across the node, each valued at its own centre, at most K levels below where the mip selection put it (removes the steps a coarse link leaves on a face lit at a grazing angle; 0: off, the paper's links) [default: 0].
+    #[arg(long, value_name = "K")]
+    pub refine_links: Option<u8>,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -159,6 +162,9 @@ impl SolveArgs {
         s.floor_shader = self.floor_shader;
         s.closure = !self.no_closure;
         s.power_centroid = !self.centre_shots;
+        if let Some(k) = self.refine_links {
+            s.refine_links = k;
+        }
         s.depth_prepass = !self.no_depth_prepass;
         let accel = [
             self.accel.map(|a| match a {

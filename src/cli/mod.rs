@@ -79,6 +79,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::ShooterSize => "--shooter-size",
         Setting::StrongFraction => "--strong-shooter",
         Setting::NearFraction => "--near-shooter",
+        Setting::RefineLinks => "--refine-links",
         Setting::Camera => "--camera",
         Setting::ImageSize => "--width/--height",
         Setting::Exposure => "--exposure",

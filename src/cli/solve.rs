@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 19] = [
+pub(crate) const SHAPING: [&str; 20] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -36,6 +36,7 @@ pub(crate) const SHAPING: [&str; 19] = [
     "relax",
     "no_closure",
     "centre_shots",
+    "refine_links",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

@@ -110,7 +110,14 @@ pub struct DecodeStats {
     /// The links made, by the linked node's level (index 0 the polygon's root): where the mip
     /// selection placed the receivers. Not kept in a saved solution (zero for resumed shots).
     pub links_by_level: [usize; LINK_LEVELS],
+    /// Links received finer than the mip selection placed them ([`Decoder::set_refine`]),
+    /// each replaced by its node's descendants. Not kept in a saved solution.
+    pub refined: usize,
 }
+
+/// A node whose children's analytic factors differ by more than this fraction of their mean
+/// is received at its children ([`Decoder::set_refine`]).
+pub const REFINE_SPREAD: f64 = 0.1;
 
 /// A polygon's root expected to cover fewer pixels than this takes its pixel-counted factor.
 pub const SUB_PIXEL: f64 = 2.0;
@@ -150,6 +157,8 @@ pub struct Decoder {
     /// touched when the gaps were looked for: the only ones the occlusion test must look at
     /// again, since a shot's stamps are only ever added.
     occlusion_candidates: Vec<u8>,
+    /// How many levels finer an unoccluded link is received ([`Decoder::set_refine`]).
+    refine: u8,
 }
 
 impl Decoder {
@@ -169,6 +178,7 @@ impl Decoder {
             acos_table: None,
             gaps: true,
             occlusion_candidates: Vec::new(),
+            refine: 0,
         })
     }
 
@@ -191,6 +201,13 @@ impl Decoder {
     /// Links the gaps, visible nodes between pixel centres (the module doc), or not.
     pub fn set_gaps(&mut self, on: bool) {
         self.gaps = on;
+    }
+
+    /// Receive each link that sees its node whole `levels` levels finer (at most the polygon's
+    /// depth): its node's descendants there, each with the analytic value at its own centre
+    /// ([`Decoder::refine_links`]). 0 keeps the links where the mip selection put them.
+    pub fn set_refine(&mut self, levels: u8) {
+        self.refine = levels;
     }
 
     /// Decodes one read-back into `links` (cleared first).
@@ -443,7 +460,122 @@ impl Decoder {
         for l in links.iter() {
             stats.links_by_level[usize::from(l.node.level).min(LINK_LEVELS - 1)] += 1;
         }
+        if self.refine > 0 && variant != Variant::Hemicube {
+            stats.refined = self.refine_links(readback, shot, hierarchy, scene, links);
+        }
         stats
+    }
+
+    /// Replaces each link that sees its node whole by links to finer nodes where the analytic
+    /// factor varies across it. The mip selection links a receiver at the pixels' scale, and a
+    /// link is valued at its node's centre and later pushed down as a constant: over a
+    /// gradient (a block's face lit from the floor, seen at a grazing angle and so linked
+    /// coarse) that leaves a step at every node boundary. A node whose children's factors (the
+    /// f64 twin at their centres) differ by more than [`REFINE_SPREAD`] of their mean is
+    /// received at its children instead, each with its own value, and so on down, at most
+    /// `self.refine` levels below the link and never below its polygon's depth. Only links
+    /// whose value is the analytic one (not partially occluded), on a receiver that reflects,
+    /// and a node is split only when every child's centre projects to a pixel that nothing
+    /// hides it behind: visibility stays what the pixels saw. Returns how many links were
+    /// replaced.
+    fn refine_links(
+        &mut self,
+        readback: &Readback<'_>,
+        shot: &Shot,
+        h: &Hierarchy,
+        scene: &Scene,
+        links: &mut Vec<Link>,
+    ) -> usize {
+        let mut faces = None;
+        let mut replaced = 0;
+        let shooter_diagonal = (shot.corners[2] - shot.corners[0])
+            .length()
+            .max((shot.corners[3] - shot.corners[1]).length());
+        let tol = REFINE_SPREAD;
+        let mut stack: Vec<(NodeId, f64)> = Vec::new();
+        let mut out: Vec<Link> = Vec::new();
+        for i in 0..links.len() {
+            let l = links[i];
+            let depth = h.depth(l.polygon);
+            let polygon = &scene.polygons[l.polygon];
+            if l.partial
+                || l.node.level >= depth
+                || !(l.form_factor > 0.0)
+                || l.form_factor != l.analytic_ff
+                || polygon.reflectance == [0.0; 3]
+            {
+                continue;
+            }
+            let faces = faces.get_or_insert_with(|| face_matrices(shot));
+            let bottom = (l.node.level + self.refine).min(depth);
+            out.clear();
+            stack.clear();
+            stack.push((l.node, l.form_factor));
+            while let Some((node, f)) = stack.pop() {
+                let split = node.level < bottom
+                    && may_vary(node, polygon, shot, shooter_diagonal, tol)
+                    && {
+                        let children = node.children();
+                        // Far from the shooter each child's value is the node's times the ratio
+                        // of their differential-area factors (a few flops, no angles; the
+                        // ratio's error falls as the square of shooter size over distance).
+                        let far = far_factor(
+                            node.centre(polygon),
+                            polygon.normal,
+                            shot,
+                            shooter_diagonal,
+                        );
+                        let fc = children.map(|c| {
+                            if h.area(l.polygon, c) <= 0.0 {
+                                return None;
+                            }
+                            let x = c.centre(polygon);
+                            let v = match far.and_then(|d| {
+                                far_factor(x, polygon.normal, shot, shooter_diagonal)
+                                    .map(|dc| f * dc / d)
+                            }) {
+                                Some(v) => v,
+                                None => match &self.acos_table {
+                                    None => point_to_polygon(x, polygon.normal, &shot.corners),
+                                    Some(t) => {
+                                        point_to_polygon_table(x, polygon.normal, &shot.corners, t)
+                                    }
+                                },
+                            };
+                            Some((c, x, v.max(0.0)))
+                        });
+                        let values = fc.iter().flatten().map(|&(_, _, v)| v);
+                        let (lo, hi, sum, n) = values
+                            .fold((f64::INFINITY, 0.0f64, 0.0, 0), |(lo, hi, sum, n), v| {
+                                (lo.min(v), hi.max(v), sum + v, n + 1)
+                            });
+                        let varies = n > 0 && hi - lo > tol * sum / f64::from(n);
+                        let visible = varies
+                            && fc.iter().flatten().all(|&(_, x, _)| {
+                                shown_unhidden(readback, faces, shot, scene, l.polygon, x)
+                            });
+                        if visible {
+                            stack.extend(fc.iter().flatten().map(|&(c, _, v)| (c, v)));
+                        }
+                        visible
+                    };
+                if !split {
+                    out.push(Link {
+                        node,
+                        form_factor: f,
+                        analytic_ff: f,
+                        fill_in: l.fill_in || node != l.node,
+                        ..l
+                    });
+                }
+            }
+            if out.len() > 1 {
+                replaced += 1;
+                links[i] = out[0];
+                links.extend_from_slice(&out[1..]);
+            }
+        }
+        replaced
     }
 
     /// Links the gaps (module doc): untouched same-level neighbours of the seen nodes that face
@@ -458,7 +590,6 @@ impl Decoder {
         scene: &Scene,
     ) -> usize {
         let epoch = self.epoch;
-        let width = 3 * readback.res as usize;
         let mut faces = None;
         let mut found = 0;
         let before = self.seen.len();
@@ -487,22 +618,8 @@ impl Decoder {
                     continue;
                 }
                 let faces = faces.get_or_insert_with(|| face_matrices(shot));
-                let Some((px, py)) = pixel_of_direction_in(faces, readback.res, c - shot.centre)
-                else {
+                if !shown_unhidden(readback, faces, shot, scene, poly, c) {
                     continue;
-                };
-                let shown = readback.pixels[py as usize * width + px as usize][0];
-                match whole(shown) {
-                    Some(id) if id == poly as u32 + 1 => {}
-                    // Another polygon: occluded if it lies between the shooter and the centre.
-                    Some(id) if id > 0 && (id as usize) <= scene.polygons.len() => {
-                        let other = &scene.polygons[id as usize - 1];
-                        if blocks(other, shot.centre, c) {
-                            continue;
-                        }
-                    }
-                    // Nothing, or a back face: occluded.
-                    _ => continue,
                 }
                 let analytic = match &self.acos_table {
                     None => point_to_polygon(c, polygon.normal, &shot.corners),
@@ -609,6 +726,70 @@ fn blocks(polygon: &Polygon, eye: DVec3, c: DVec3) -> bool {
         let (a, b) = (k[e], k[(e + 1) % 4]);
         (b - a).cross(p - a).dot(n) >= -1e-9 * scale
     })
+}
+
+/// The pixel that point `c` of polygon `poly` projects to shows `poly`, or another polygon
+/// that does not lie between the shooter and `c` (one meeting `poly` at an edge, seen past it
+/// by the pixel's centre ray): nothing in the read-back hides `c` at the pixels' scale.
+fn shown_unhidden(
+    readback: &Readback<'_>,
+    faces: &[glam::DMat4; 5],
+    shot: &Shot,
+    scene: &Scene,
+    poly: usize,
+    c: DVec3,
+) -> bool {
+    let Some((px, py)) = pixel_of_direction_in(faces, readback.res, c - shot.centre) else {
+        return false;
+    };
+    let width = 3 * readback.res as usize;
+    match whole(readback.pixels[py as usize * width + px as usize][0]) {
+        Some(id) if id == poly as u32 + 1 => true,
+        Some(id) if id > 0 && (id as usize) <= scene.polygons.len() => {
+            !blocks(&scene.polygons[id as usize - 1], shot.centre, c)
+        }
+        // Nothing, or a back face.
+        _ => false,
+    }
+}
+
+/// The differential-area factor `cos_r cos_s / r^2` from a point `x` with normal `n` to the
+/// shooter, up to the shooter's constant area over pi; `None` within [`FAR_DIAGONALS`] of its
+/// diagonal or where either cosine is not positive.
+fn far_factor(x: DVec3, n: DVec3, shot: &Shot, shooter_diagonal: f64) -> Option<f64> {
+    let v = shot.centre - x;
+    let r2 = v.length_squared();
+    if r2 <= (FAR_DIAGONALS * shooter_diagonal).powi(2) {
+        return None;
+    }
+    let (cos_r, cos_s) = (n.dot(v), -shot.normal.dot(v));
+    (cos_r > 0.0 && cos_s > 0.0).then(|| cos_r * cos_s / (r2 * r2))
+}
+
+/// Beyond this many shooter diagonals a child's value comes from the differential-area ratio
+/// (the factor itself is within 4-7 % of the exact one at 2, the ratio of two much closer).
+const FAR_DIAGONALS: f64 = 2.0;
+
+/// Whether the analytic factor to the shooter may vary by [`REFINE_SPREAD`] across `node`:
+/// false only where the differential-area estimate of its relative variation,
+/// `s / r * (2 + tan theta_r + tan theta_s)` over the node's diagonal `s` at distance `r`,
+/// is below it, and the shooter is farther than two of its diagonals (nearer, the factor of
+/// a point is not a differential area's). A cheap test ahead of the four evaluations.
+fn may_vary(node: NodeId, polygon: &Polygon, shot: &Shot, shooter_diagonal: f64, tol: f64) -> bool {
+    let c = node.corners(polygon);
+    let s = (c[2] - c[0]).length().max((c[3] - c[1]).length());
+    let v = shot.centre - node.centre(polygon);
+    let r = v.length();
+    if r <= 2.0 * shooter_diagonal {
+        return true;
+    }
+    let cos_r = polygon.normal.dot(v) / r;
+    let cos_s = -shot.normal.dot(v) / r;
+    if cos_r <= 0.05 || cos_s <= 0.05 {
+        return true;
+    }
+    let tan = |c: f64| (1.0 - c * c).max(0.0).sqrt() / c;
+    s / r * (2.0 + tan(cos_r) + tan(cos_s)) > tol
 }
 
 /// A point `c` of `polygon` is in front of the shooter and the shooter in front of it.

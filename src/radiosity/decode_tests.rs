@@ -896,3 +896,204 @@ fn a_sub_pixel_root_takes_its_pixel_count_in_the_hybrid_variants() {
         f64::from(1e-5f32)
     );
 }
+
+/// The shot of the emitter's corner node (1, 0, 0), over `[0, 0.5]^2` at z = 1, and a
+/// read-back in which every pixel that sees the receiver shows its root (the mip selection's
+/// coarsest link) with the analytic value at its centre, but for the pixels whose ray meets
+/// polygon 2 first (when `occluder`), which show polygon 2.
+fn corner_shot_of_the_root(s: &Setup, occluder: bool) -> (Shot, Grid) {
+    let shot = s.shot(0, node(1, 0, 0));
+    let mut grid = Grid::new(R);
+    let n = 256;
+    let root_ff = point_to_polygon(DVec3::new(0.5, 0.5, 0.0), DVec3::Z, &shot.corners) as f32;
+    for j in 0..n {
+        for i in 0..n {
+            let p = DVec3::new(
+                (i as f64 + 0.5) / n as f64,
+                (j as f64 + 0.5) / n as f64,
+                0.0,
+            );
+            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
+                continue;
+            };
+            let hidden = occluder && blocks(&s.scene.polygons[2], shot.centre, p);
+            grid.set(
+                x,
+                y,
+                if hidden {
+                    pixel(2, NodeId::ROOT, 0.0)
+                } else {
+                    pixel(1, NodeId::ROOT, root_ff)
+                },
+            );
+        }
+    }
+    (shot, grid)
+}
+
+fn decode_refined(s: &Setup, shot: &Shot, grid: &Grid, levels: u8) -> (Vec<Link>, DecodeStats) {
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    decoder.set_refine(levels);
+    let mut links = Vec::new();
+    let stats = decoder.decode(
+        &grid.readback(),
+        shot,
+        &s.hierarchy,
+        &s.scene,
+        Variant::HybridClamp,
+        &mut links,
+    );
+    (links, stats)
+}
+
+#[test]
+fn a_coarse_link_over_a_varying_factor_is_received_at_finer_nodes_with_their_own_values() {
+    let s = Setup::parallel();
+    let (shot, grid) = corner_shot_of_the_root(&s, false);
+    // `F(x -> [0, 0.5]^2 at z = 1)` for x on the receiver, exact (B-3).
+    let exact = |x: DVec3| rectangle_ff(-x.x, 0.5 - x.x, -x.y, 0.5 - x.y);
+    // The receiver's integral of it, by a 400 x 400 midpoint rule over the exact values.
+    let m = 400;
+    let integral: f64 = (0..m * m)
+        .map(|k| {
+            let (i, j) = (k % m, k / m);
+            exact(DVec3::new(
+                (i as f64 + 0.5) / m as f64,
+                (j as f64 + 0.5) / m as f64,
+                0.0,
+            ))
+        })
+        .sum::<f64>()
+        / (m * m) as f64;
+
+    // Off: the root alone, valued at its centre.
+    let (links, stats) = decode_refined(&s, &shot, &grid, 0);
+    assert_eq!(links.len(), 1);
+    assert_eq!((stats.refined, stats.links_by_level[0]), (0, 1));
+    let coarse = links[0].form_factor;
+
+    let (links, stats) = decode_refined(&s, &shot, &grid, 2);
+    assert_eq!(stats.refined, 1);
+    assert_eq!(
+        stats.links_by_level[0], 1,
+        "counted where the mip selection put it"
+    );
+    // The links tile the receiver: each leaf lies under exactly one of them.
+    for leaf in (0..16).map(|p| NodeId::from_position(2, p)) {
+        let n = links
+            .iter()
+            .filter(|l| l.polygon == 1 && leaf.ancestor(l.node.level) == l.node)
+            .count();
+        assert_eq!(n, 1, "{leaf:?} in {links:#?}");
+    }
+    assert!(links.len() > 4, "split below the children: {}", links.len());
+    let polygon = &s.scene.polygons[1];
+    let mut sum = 0.0;
+    for l in &links {
+        assert!(l.fill_in && !l.partial, "{l:?}");
+        assert_eq!(l.form_factor, l.analytic_ff);
+        // Each value is its own centre's: exact where the shooter is near (within two of its
+        // diagonals, 0.71), else the parent's times the ratio of the differential-area
+        // factors, within 3 % here (a ratio of two values each 4-7 % off at that distance).
+        let x = l.node.centre(polygon);
+        assert!(
+            close(l.form_factor, exact(x), 0.03),
+            "{l:?} vs {}",
+            exact(x)
+        );
+        sum += l.form_factor * s.hierarchy.area(1, l.node);
+    }
+    // The refined links integrate the factor over the receiver far better than its centre.
+    let (fine_error, coarse_error) = ((sum - integral).abs(), (coarse - integral).abs());
+    assert!(
+        fine_error < 0.25 * coarse_error,
+        "refined {sum} vs centre {coarse}, exact {integral}"
+    );
+}
+
+#[test]
+fn a_link_is_not_refined_where_a_finer_node_is_hidden_or_it_is_partially_occluded() {
+    // A black square at z = 0.5 over [0.53, 0.6]^2: from the shooter's centre (0.25, 0.25, 1)
+    // it hides the receiver's [0.81, 0.95]^2, which holds the centre (0.875, 0.875) of leaf
+    // (2, 3, 3) but no other leaf's, nor that of its parent (1, 1, 1) at (0.75, 0.75).
+    let mut polygons = Setup::parallel().scene.polygons;
+    polygons[2] = quad(
+        [
+            [0.53, 0.53, 0.5],
+            [0.6, 0.53, 0.5],
+            [0.6, 0.6, 0.5],
+            [0.53, 0.6, 0.5],
+        ],
+        0.0,
+        0.0,
+        2,
+    );
+    let s = Setup::new(polygons, 0.25);
+    let (shot, grid) = corner_shot_of_the_root(&s, true);
+    let (links, stats) = decode_refined(&s, &shot, &grid, 2);
+    assert_eq!(stats.refined, 1);
+    let polygon = &s.scene.polygons[1];
+    let blocker = &s.scene.polygons[2];
+    let hidden: Vec<NodeId> = (0..16)
+        .map(|p| NodeId::from_position(2, p))
+        .filter(|l| blocks(blocker, shot.centre, l.centre(polygon)))
+        .collect();
+    assert_eq!(hidden, [node(2, 3, 3)]);
+    // Its parent varies (its children's values run from about 0.05 to 0.02) but is received
+    // whole, as the mip selection's link would have been below it; no link's centre is hidden.
+    let kept = link(&links, 1, node(1, 1, 1));
+    assert!(kept.fill_in && !kept.partial);
+    assert!(links
+        .iter()
+        .all(|l| !blocks(blocker, shot.centre, l.node.centre(polygon))));
+
+    // A partially occluded link is never refined. The emitter's root shot, the receiver linked
+    // at level 1, with a black square at z = 0.5 over [0.5, 0.75]^2 hiding its quarter
+    // [0.5, 1]^2 from (0.5, 0.5, 1): that quarter's neighbours (1, 1, 0) and (1, 0, 1) are
+    // partial.
+    let mut polygons = Setup::parallel().scene.polygons;
+    polygons[2] = quad(
+        [
+            [0.5, 0.5, 0.5],
+            [0.75, 0.5, 0.5],
+            [0.75, 0.75, 0.5],
+            [0.5, 0.75, 0.5],
+        ],
+        0.0,
+        0.0,
+        2,
+    );
+    let s = Setup::new(polygons, 0.25);
+    let shot = s.shot(0, NodeId::ROOT);
+    let mut grid = Grid::new(R);
+    let n = 256;
+    for j in 0..n {
+        for i in 0..n {
+            let (u, v) = ((i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64);
+            let p = DVec3::new(u, v, 0.0);
+            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
+                continue;
+            };
+            let quarter = node(1, (u * 2.0) as u32, (v * 2.0) as u32);
+            let value = if blocks(&s.scene.polygons[2], shot.centre, p) {
+                pixel(2, NodeId::ROOT, 0.0)
+            } else {
+                let c = quarter.centre(&s.scene.polygons[1]);
+                pixel(1, quarter, under_emitter_ff(c.x, c.y) as f32)
+            };
+            grid.set(x, y, value);
+        }
+    }
+    let (links, stats) = decode_refined(&s, &shot, &grid, 2);
+    assert_eq!(stats.partial, 2);
+    for q in [node(1, 1, 0), node(1, 0, 1)] {
+        assert!(link(&links, 1, q).partial, "{q:?}");
+    }
+    assert!(links.iter().all(|l| l.node != node(1, 1, 1)));
+    // Only the unoccluded quarter may have been split.
+    assert!(stats.refined <= 1);
+    assert!(links
+        .iter()
+        .filter(|l| l.node.level == 2)
+        .all(|l| l.node.ancestor(1) == node(1, 0, 0)));
+}

@@ -50,6 +50,10 @@ pub struct SolveSettings {
     /// radiosity where it lies ([`spread`]). Off (`--centre-shots`) reproduces the paper's
     /// method.
     pub power_centroid: bool,
+    /// Links received finer where their analytic factor varies across the node, at most this
+    /// many levels below where the mip selection put them ([`Decoder::set_refine`]); 0 keeps
+    /// the paper's links.
+    pub refine_links: u8,
 }
 
 /// How a shot's power is accelerated.
@@ -125,6 +129,7 @@ impl SolveSettings {
             accel: Acceleration::Auto,
             closure: true,
             power_centroid: true,
+            refine_links: 0,
         }
     }
 
@@ -184,6 +189,16 @@ impl SolveSettings {
                     format!("{t} must be in (0, 1)"),
                 ));
             }
+        }
+        if self.refine_links > crate::radiosity::node::MAX_LEVEL {
+            return Err(Error::setting(
+                Setting::RefineLinks,
+                format!(
+                    "{} must be at most the deepest level, {}",
+                    self.refine_links,
+                    crate::radiosity::node::MAX_LEVEL
+                ),
+            ));
         }
         if self.shots == Some(0) {
             return Err(Error::setting(Setting::Shots, "must be at least 1"));
@@ -361,6 +376,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let mut decoder = Decoder::new(&hierarchy)?;
         decoder.set_acos(settings.acos);
         decoder.set_gaps(settings.closure);
+        decoder.set_refine(settings.refine_links);
         Ok(Solver {
             mean_reflectance,
             total_area,
