@@ -448,6 +448,7 @@ impl Hierarchy {
         }
     }
 
+    #[inline]
     pub fn area(&self, p: usize, node: NodeId) -> f64 {
         self.area[self.global_index(p, node)]
     }
