@@ -77,13 +77,14 @@ fn tiny_sweep_writes_csv_pareto_and_svg() {
         Config::new(Variant::Hemicube, 64, 0.5, AcosMode::Exact),
         Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Table),
         Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Exact).with_paper_shooters(),
+        Config::new(Variant::HybridClamp, 64, 0.5, AcosMode::Exact).with_refine_links(3),
     ];
     settings.checkpoints = bench::powers_of_two(64);
     let gpu = gpu();
     let mut calls = Vec::new();
     let summary = bench::run(&gpu, &scene, &settings, |d, t| calls.push((d, t))).expect("bench");
     assert_clean(&gpu);
-    assert_eq!(calls, (0..=5).map(|d| (d, 5)).collect::<Vec<_>>());
+    assert_eq!(calls, (0..=6).map(|d| (d, 6)).collect::<Vec<_>>());
 
     // The CSV: the settings and the measured columns first (variant .. max_rel_error), one row
     // per checkpoint, every field present.
@@ -109,7 +110,8 @@ fn tiny_sweep_writes_csv_pareto_and_svg() {
             .filter(|r| {
                 r[0] == cfg.variant.name()
                     && r[3] == bench::acos_name(cfg.acos)
-                    && r[r.len() - 1] == if cfg.paper_shooters { "1" } else { "0" }
+                    && r[r.len() - 2] == if cfg.paper_shooters { "1" } else { "0" }
+                    && r[r.len() - 1] == cfg.refine_links.to_string()
             })
             .collect();
         assert_eq!(ours.len(), n);

@@ -27,6 +27,9 @@ pub const QUICK_REFERENCE_PATHS: u32 = 4096;
 /// The default reference keeps at most this many patches (form factors cost `patches^2`).
 pub const REFERENCE_PATCH_BUDGET: usize = 4096;
 
+/// The refinement levels the sweep tries (`--refine-links`).
+pub const SWEEP_REFINE_LINKS: u8 = 3;
+
 /// One point of the sweep: the settings that differ between configurations.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Config {
@@ -40,6 +43,9 @@ pub struct Config {
     /// The paper's shooters: no near shooters, shots from node centres with the node's mean
     /// (`--near-shooter 0 --centre-shots`); false keeps the solver's error control.
     pub paper_shooters: bool,
+    /// Links refined where their factor varies, at most this many levels (`--refine-links`;
+    /// 0: off, the solver's default).
+    pub refine_links: u8,
 }
 
 /// `exact` or `table`, as the CLI spells it.
@@ -62,6 +68,7 @@ impl Config {
             lod_bias,
             acos,
             paper_shooters: false,
+            refine_links: 0,
         }
     }
 
@@ -69,6 +76,14 @@ impl Config {
     pub fn with_paper_shooters(self) -> Config {
         Config {
             paper_shooters: true,
+            ..self
+        }
+    }
+
+    /// The same point with links refined down to `levels` levels.
+    pub fn with_refine_links(self, levels: u8) -> Config {
+        Config {
+            refine_links: levels,
             ..self
         }
     }
@@ -83,7 +98,7 @@ impl Config {
         )
     }
 
-    /// `hybrid-clamp R256 bias 1.5 table paper shooters`.
+    /// `hybrid-clamp R256 bias 1.5 table paper shooters refined 3`.
     pub fn label(&self) -> String {
         format!(
             "{} R{} bias {}{}",
@@ -99,6 +114,10 @@ impl Config {
             " paper shooters"
         } else {
             ""
+        } + &if self.refine_links > 0 {
+            format!(" refined {}", self.refine_links)
+        } else {
+            String::new()
         }
     }
 
@@ -110,6 +129,7 @@ impl Config {
         s.min_res = self.min_res;
         s.lod_bias = self.lod_bias;
         s.acos = self.acos;
+        s.refine_links = self.refine_links;
         if self.paper_shooters {
             s.hierarchy.near_fraction = 0.0;
             s.power_centroid = false;
@@ -224,6 +244,19 @@ impl BenchSettings {
                     AcosMode::Exact,
                 )
                 .with_paper_shooters(),
+            );
+        }
+        // Links refined where their factor varies, at the default variant and bias and every
+        // resolution.
+        for &r in res {
+            out.push(
+                Config::new(
+                    Variant::HybridClamp,
+                    r,
+                    SolveSettings::DEFAULT_LOD_BIAS,
+                    AcosMode::Exact,
+                )
+                .with_refine_links(SWEEP_REFINE_LINKS),
             );
         }
         out

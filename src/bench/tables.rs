@@ -42,7 +42,7 @@ pub fn csv_field(s: &str) -> String {
 /// all patches, unshot power, worst object), then the extras.
 pub const CSV_HEADER: &str = "variant,hemicube_res,lod_bias,acos,shots,time_s,rms_rel_error,\
 max_rel_error,unshot_fraction,worst_object,worst_object_rel_error,lit_rms_rel_error,\
-lit_max_rel_error,dark_area_fraction,hemicube_min_res,finish_s,paper_shooters";
+lit_max_rel_error,dark_area_fraction,hemicube_min_res,finish_s,paper_shooters,refine_links";
 
 /// `results.csv`: one row per checkpoint.
 pub fn csv(s: &BenchSummary) -> String {
@@ -52,7 +52,7 @@ pub fn csv(s: &BenchSummary) -> String {
         let c = &s.configs[k.config];
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             c.variant.name(),
             c.max_res,
             c.lod_bias,
@@ -69,7 +69,8 @@ pub fn csv(s: &BenchSummary) -> String {
             k.lit.dark_area_fraction,
             c.min_res,
             k.finish_s,
-            u8::from(c.paper_shooters)
+            u8::from(c.paper_shooters),
+            c.refine_links
         );
     }
     out
@@ -143,9 +144,9 @@ fn dark_area(s: &BenchSummary) -> f64 {
 /// The Pareto table under `m` (Markdown).
 pub fn pareto_table(s: &BenchSummary, m: Measure) -> String {
     let mut out = String::from(
-        "| variant | R | min R | LOD bias | acos | shooters | shots | time s | RMS rel. error | \
-         max rel. error | unshot |\n\
-         | --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |\n",
+        "| variant | R | min R | LOD bias | acos | shooters | refined links | shots | time s | \
+         RMS rel. error | max rel. error | unshot |\n\
+         | --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
     for &i in s.front(m) {
         let k = &s.checkpoints[i];
@@ -153,13 +154,14 @@ pub fn pareto_table(s: &BenchSummary, m: Measure) -> String {
         let (rms, max) = k.errors(m);
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {} | {} | {:.1e} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.4} | {} | {} | {:.1e} |",
             c.variant.name(),
             c.max_res,
             c.min_res,
             c.lod_bias,
             acos_name(c.acos),
             if c.paper_shooters { "paper" } else { "default" },
+            c.refine_links,
             k.shots,
             k.time_s,
             pct(rms),
