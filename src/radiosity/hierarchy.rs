@@ -238,6 +238,11 @@ pub struct Hierarchy {
     push_pull_s: f64,
     /// Which shooter nodes have receivers near ([`HierarchySettings::near_fraction`]).
     near: NearIndex,
+    /// Per polygon, its part of [`Hierarchy::leaf_unshot_magnitude`], and whether its `dB` or
+    /// `dI` changed since (then it is computed again).
+    magnitude: Vec<Rgb>,
+    magnitude_stale: Vec<bool>,
+    magnitude_scratch: Vec<Rgb>,
 }
 
 /// Weight of negative unshot power in the shooter choice (see `choose_shooter`).
@@ -391,6 +396,9 @@ impl Hierarchy {
             leaf_count,
             stats: HierarchyStats::default(),
             push_pull_s: 0.0,
+            magnitude: vec![[0.0; 3]; count],
+            magnitude_stale: vec![true; count],
+            magnitude_scratch: Vec::new(),
         })
     }
 
@@ -513,6 +521,7 @@ impl Hierarchy {
         add_assign(&mut self.unshot_power[p], power);
         add_assign(&mut self.reflected, power);
         self.dirty[p] = true;
+        self.magnitude_stale[p] = true;
         self.unpushed_levels[p] |= 1 << node.level;
     }
 
@@ -602,6 +611,52 @@ impl Hierarchy {
     /// residual measure when overshooting makes some of it negative.
     pub fn unshot_power_abs(&self) -> f64 {
         self.unshot_power.iter().map(|&u| sum3(u).abs()).sum()
+    }
+
+    /// Per channel, the sum over every leaf of the magnitude of its unshot power, the pending
+    /// `dI` above it pushed down: `sum |A_leaf (dB_leaf + sum of dI on its ancestors and
+    /// itself)|`. At least [`Hierarchy::unshot_power_abs_rgb`], and more where one polygon
+    /// holds both an overshoot's debt (negative) and unshot power (positive) that its sum
+    /// cancels. Cached per polygon; O(nodes) of the polygons changed since the last call.
+    pub fn leaf_unshot_magnitude(&mut self) -> Rgb {
+        let mut acc = std::mem::take(&mut self.magnitude_scratch);
+        for p in 0..self.depth.len() {
+            if !self.magnitude_stale[p] {
+                continue;
+            }
+            self.magnitude_stale[p] = false;
+            let (lo, hi) = (self.offset[p], self.offset[p + 1]);
+            acc.clear();
+            acc.resize(hi - lo, [0.0; 3]);
+            acc[0] = self.di[lo];
+            let depth = self.depth[p];
+            for l in 1..=depth {
+                let n = 1usize << l;
+                let (start, parent) = (level_offset(l), level_offset(l - 1));
+                for y in 0..n {
+                    for x in 0..n {
+                        let i = start + y * n + x;
+                        let up = acc[parent + (y / 2) * (n / 2) + x / 2];
+                        let d = self.di[lo + i];
+                        acc[i] = [up[0] + d[0], up[1] + d[1], up[2] + d[2]];
+                    }
+                }
+            }
+            let mut m = [0.0; 3];
+            for i in level_offset(depth)..hi - lo {
+                let (a, db) = (self.area[lo + i], self.db[lo + i]);
+                for k in 0..3 {
+                    m[k] += (a * (db[k] + acc[i][k])).abs();
+                }
+            }
+            self.magnitude[p] = m;
+        }
+        self.magnitude_scratch = acc;
+        let mut s = [0.0; 3];
+        for m in &self.magnitude {
+            add_assign(&mut s, *m);
+        }
+        s
     }
 
     /// Per channel, the sum over polygons of the magnitude of their unshot power.
@@ -813,6 +868,7 @@ impl Hierarchy {
     /// As [`Hierarchy::mark_shot`], but the node's subtree keeps the uniform unshot radiosity
     /// `residual` (negative after an overshooting shot: the excess shot ahead of time).
     pub fn mark_shot_leaving(&mut self, p: usize, node: NodeId, residual: Rgb) -> Rgb {
+        self.magnitude_stale[p] = true;
         let depth = self.depth[p];
         let root = self.global_index(p, NodeId::ROOT);
         let _ = self.global_index(p, node); // checks the level
@@ -953,6 +1009,7 @@ impl Hierarchy {
         self.reflected = state.reflected;
         self.stats = state.stats;
         self.push_pull_s = state.push_pull_s;
+        self.magnitude_stale.fill(true);
         Ok(())
     }
 }
@@ -1053,6 +1110,32 @@ pub(crate) mod tests {
             add_assign(&mut s, scaled(h.area(p, n), f(h, p, n)));
         }
         s
+    }
+
+    #[test]
+    fn leaf_magnitudes_see_the_debt_and_the_fresh_power_a_polygon_sum_cancels() {
+        // The unit emitter (8 x 8 leaves of 1/64, unshot radiosity 1): its quarter (1, 0, 0)
+        // shot with a residual of -3 (an overshoot's debt), then +1 received on the opposite
+        // quarter (1, 1, 1) and +0.5 pending on the root. Per leaf: the shot quarter
+        // -3 + 0.5, the other two 1 + 0.5, the receiving one 1 + 1 + 0.5. The polygon's sum,
+        // (-2.5 + 1.5 + 1.5 + 2.5) / 4 = 0.75, cancels most of the debt; the leaves'
+        // magnitudes add to (2.5 + 1.5 + 1.5 + 2.5) / 4 = 2.
+        let (scene, s) = unit_emitter();
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        assert_eq!(h.leaf_unshot_magnitude(), [1.0; 3]);
+        h.mark_shot_leaving(0, NodeId::new(1, 0, 0), [-3.0; 3]);
+        h.add_unpushed(0, NodeId::new(1, 1, 1), [1.0; 3]);
+        h.add_unpushed(0, NodeId::ROOT, [0.5; 3]);
+        for k in 0..3 {
+            assert!(rel(h.unshot_power_abs_rgb()[k], 0.75) < 1e-12);
+            assert!(rel(h.leaf_unshot_magnitude()[k], 2.0) < 1e-12);
+        }
+        // After the push-pull (the pending dI now in the leaves' dB), +1 more on the shot
+        // quarter: its leaves -1.5, the sum 1, the magnitudes 1.75.
+        h.push_pull(0);
+        h.add_unpushed(0, NodeId::new(1, 0, 0), [1.0; 3]);
+        assert!(rel(h.unshot_power_abs_rgb()[0], 1.0) < 1e-12);
+        assert!(rel(h.leaf_unshot_magnitude()[0], 1.75) < 1e-12);
     }
 
     #[test]

@@ -144,7 +144,9 @@ impl SolveSettings {
     /// sits in the nodes not yet shot, and their near receivers (a block's foot on the floor)
     /// miss most of it, which the ambient term spreads evenly. On the Cornell box the lit RMS
     /// error against a path tracer was 4.5 % at 1 %, 3.2 % at 0.5 %, 2.2 % at 0.4 % and 0.3 %
-    /// (docs/results.md), so the default is 0.4 %.
+    /// with the estimate's first, per-polygon magnitudes, so the default is 0.4 %; with the
+    /// leaves' magnitudes it is 2.18 % at 0.4 % against the 262,144-path reference (2.43 %
+    /// before), at 1,595 shots instead of 1,137 (docs/results.md).
     pub const DEFAULT_TOLERANCE: f64 = 0.004;
     /// Without `shots`: stop after this many shots all the same, with a warning.
     pub const DEFAULT_SHOT_CAP: usize = 100_000;
@@ -313,6 +315,8 @@ pub struct Solver<'s, H: Hemicube> {
     link_weights: Vec<Rgb>,
     link_af: Vec<f64>,
     reference_power: Option<f64>,
+    /// The unshot magnitudes per leaf after the last shot, when taken ([`Solver::error_estimate`]).
+    leaf_magnitude: Option<Rgb>,
     emitted: f64,
     /// Area-weighted mean reflectance and total area, for the ambient estimate.
     mean_reflectance: Rgb,
@@ -395,6 +399,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             link_weights: Vec::new(),
             link_af: Vec::new(),
             reference_power: None,
+            leaf_magnitude: None,
             emitted,
             times: StageTimes::default(),
             history: Vec::new(),
@@ -462,12 +467,22 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 
     /// The estimated error of the answer per channel, relative to the total power: the unshot
-    /// power (magnitudes per polygon) amplified by what its interreflection will still add,
-    /// `|U| / (1 - mu)` with `mu` the measured return fraction (at most 0.9999), over the
-    /// power `sum A B` so far. It bounds what the solve still has to move, not the
-    /// discretisation's error. A channel with no power counts 0.
+    /// power amplified by what its interreflection will still add, `|U| / (1 - mu)` with `mu`
+    /// the measured return fraction (at most 0.9999), over the power `sum A B` so far. It
+    /// bounds what the solve still has to move, not the discretisation's error. A channel with
+    /// no power counts 0.
+    ///
+    /// `|U|` is the magnitudes per leaf ([`Hierarchy::leaf_unshot_magnitude`]) where they were
+    /// taken after the last shot, which [`Solver::step`] does once the cheaper magnitudes per
+    /// polygon (never larger) meet the tolerance, and [`Solver::finish`] always: with
+    /// overshooting a polygon holds its shooters' debts and fresh unshot power side by side,
+    /// and their sum, per polygon, hid 4-5x the unshot power at the Cornell box's stop.
     pub fn error_estimate(&self) -> Rgb {
-        let unshot = self.hierarchy.unshot_power_abs_rgb();
+        let polygons = self.hierarchy.unshot_power_abs_rgb();
+        let unshot: Rgb = match self.leaf_magnitude {
+            Some(leaves) => std::array::from_fn(|k| leaves[k].max(polygons[k])),
+            None => polygons,
+        };
         let total = self.hierarchy.total_power();
         let mu = self.return_fraction();
         std::array::from_fn(|k| {
@@ -788,6 +803,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
         self.hierarchy
             .mark_shot_leaving(shooter.polygon, shooter.node, residual);
+        // The stop's magnitudes per leaf, once those per polygon meet the tolerance.
+        self.leaf_magnitude = None;
+        if let Some(tol) = self.settings.tolerance() {
+            if self.error_estimate().iter().all(|&e| e <= tol) {
+                self.leaf_magnitude = Some(self.hierarchy.leaf_unshot_magnitude());
+            }
+        }
         let update_s = t.elapsed().as_secs_f64();
         self.times.update += update_s;
         self.times.total += start.elapsed().as_secs_f64();
@@ -888,6 +910,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// Push-pulls every polygon so every node's B is current (before output).
     pub fn finish(&mut self) {
         let t = Instant::now();
+        self.leaf_magnitude = Some(self.hierarchy.leaf_unshot_magnitude());
         self.hierarchy.push_pull_all();
         let s = t.elapsed().as_secs_f64();
         self.times.push_pull += s;
