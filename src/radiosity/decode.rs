@@ -203,9 +203,10 @@ impl Decoder {
         self.gaps = on;
     }
 
-    /// Receive each link that sees its node whole `levels` levels finer (at most the polygon's
-    /// depth): its node's descendants there, each with the analytic value at its own centre
-    /// ([`Decoder::refine_links`]). 0 keeps the links where the mip selection put them.
+    /// Receive a link that is not partially occluded at finer nodes where its analytic factor
+    /// varies across its node, at most `levels` levels below it, each with the value at its
+    /// own centre ([`Decoder::refine_links`]). 0 keeps the links where the mip selection put
+    /// them.
     pub fn set_refine(&mut self, levels: u8) {
         self.refine = levels;
     }
@@ -491,7 +492,6 @@ impl Decoder {
         let shooter_diagonal = (shot.corners[2] - shot.corners[0])
             .length()
             .max((shot.corners[3] - shot.corners[1]).length());
-        let tol = REFINE_SPREAD;
         let mut stack: Vec<(NodeId, f64)> = Vec::new();
         let mut out: Vec<Link> = Vec::new();
         for i in 0..links.len() {
@@ -512,9 +512,8 @@ impl Decoder {
             stack.clear();
             stack.push((l.node, l.form_factor));
             while let Some((node, f)) = stack.pop() {
-                let split = node.level < bottom
-                    && may_vary(node, polygon, shot, shooter_diagonal, tol)
-                    && {
+                let split =
+                    node.level < bottom && may_vary(node, polygon, shot, shooter_diagonal) && {
                         let children = node.children();
                         // Far from the shooter each child's value is the node's times the ratio
                         // of their differential-area factors (a few flops, no angles; the
@@ -549,7 +548,7 @@ impl Decoder {
                             .fold((f64::INFINITY, 0.0f64, 0.0, 0), |(lo, hi, sum, n), v| {
                                 (lo.min(v), hi.max(v), sum + v, n + 1)
                             });
-                        let varies = n > 0 && hi - lo > tol * sum / f64::from(n);
+                        let varies = n > 0 && hi - lo > REFINE_SPREAD * sum / f64::from(n);
                         let visible = varies
                             && fc.iter().flatten().all(|&(_, x, _)| {
                                 shown_unhidden(readback, faces, shot, scene, l.polygon, x)
@@ -775,7 +774,7 @@ const FAR_DIAGONALS: f64 = 2.0;
 /// `s / r * (2 + tan theta_r + tan theta_s)` over the node's diagonal `s` at distance `r`,
 /// is below it, and the shooter is farther than two of its diagonals (nearer, the factor of
 /// a point is not a differential area's). A cheap test ahead of the four evaluations.
-fn may_vary(node: NodeId, polygon: &Polygon, shot: &Shot, shooter_diagonal: f64, tol: f64) -> bool {
+fn may_vary(node: NodeId, polygon: &Polygon, shot: &Shot, shooter_diagonal: f64) -> bool {
     let c = node.corners(polygon);
     let s = (c[2] - c[0]).length().max((c[3] - c[1]).length());
     let v = shot.centre - node.centre(polygon);
@@ -789,7 +788,7 @@ fn may_vary(node: NodeId, polygon: &Polygon, shot: &Shot, shooter_diagonal: f64,
         return true;
     }
     let tan = |c: f64| (1.0 - c * c).max(0.0).sqrt() / c;
-    s / r * (2.0 + tan(cos_r) + tan(cos_s)) > tol
+    s / r * (2.0 + tan(cos_r) + tan(cos_s)) > REFINE_SPREAD
 }
 
 /// A point `c` of `polygon` is in front of the shooter and the shooter in front of it.
