@@ -262,8 +262,10 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
     let good = std::fs::read(&solution).unwrap();
     let truncated = dir.join("truncated.mrad");
     std::fs::write(&truncated, &good[..good.len() / 2]).unwrap();
+    // The next format version, which this build does not read.
+    let next = miprad::solution::VERSION + 1;
     let mut other = good.clone();
-    other[8] = 4;
+    other[8..12].copy_from_slice(&next.to_le_bytes());
     let version = dir.join("version.mrad");
     std::fs::write(&version, other).unwrap();
     let mut flipped = good.clone();
@@ -310,7 +312,10 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
         (
             &cornell,
             &version,
-            "format version 4; this build reads version 3",
+            &format!(
+                "format version {next}; this build reads version {}",
+                miprad::solution::VERSION
+            ),
         ),
         (&cornell, &corrupt, "corrupt: checksum"),
         (&cornell, &text, "not a miprad solution file"),
