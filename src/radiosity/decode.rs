@@ -500,7 +500,7 @@ impl Decoder {
             let polygon = &scene.polygons[l.polygon];
             if l.partial
                 || l.node.level >= depth
-                || !(l.form_factor > 0.0)
+                || l.form_factor <= 0.0
                 || l.form_factor != l.analytic_ff
                 || polygon.reflectance == [0.0; 3]
             {

@@ -643,10 +643,15 @@ impl Hierarchy {
                 }
             }
             let mut m = [0.0; 3];
-            for i in level_offset(depth)..hi - lo {
-                let (a, db) = (self.area[lo + i], self.db[lo + i]);
+            let leaves = lo + level_offset(depth)..hi;
+            let pending = &acc[level_offset(depth)..];
+            for ((&a, db), up) in self.area[leaves.clone()]
+                .iter()
+                .zip(&self.db[leaves])
+                .zip(pending)
+            {
                 for k in 0..3 {
-                    m[k] += (a * (db[k] + acc[i][k])).abs();
+                    m[k] += (a * (db[k] + up[k])).abs();
                 }
             }
             self.magnitude[p] = m;
