@@ -233,32 +233,21 @@ impl BenchSettings {
         for &b in bias {
             out.push(Config::new(Variant::HybridClamp, 128, b, AcosMode::Table));
         }
-        // The solver's error control against the paper's shooters, at the default variant
-        // and bias and every resolution.
-        for &r in res {
-            out.push(
-                Config::new(
-                    Variant::HybridClamp,
-                    r,
-                    SolveSettings::DEFAULT_LOD_BIAS,
-                    AcosMode::Exact,
-                )
-                .with_paper_shooters(),
-            );
-        }
-        // Links refined where their factor varies, at the default variant and bias and every
-        // resolution.
-        for &r in res {
-            out.push(
-                Config::new(
-                    Variant::HybridClamp,
-                    r,
-                    SolveSettings::DEFAULT_LOD_BIAS,
-                    AcosMode::Exact,
-                )
-                .with_refine_links(SWEEP_REFINE_LINKS),
-            );
-        }
+        // At the default variant and bias and every resolution: the solver's error control
+        // against the paper's shooters, then links refined where their factor varies.
+        let default_at = |r: u32| {
+            Config::new(
+                Variant::HybridClamp,
+                r,
+                SolveSettings::DEFAULT_LOD_BIAS,
+                AcosMode::Exact,
+            )
+        };
+        out.extend(res.iter().map(|&r| default_at(r).with_paper_shooters()));
+        out.extend(
+            res.iter()
+                .map(|&r| default_at(r).with_refine_links(SWEEP_REFINE_LINKS)),
+        );
         out
     }
 

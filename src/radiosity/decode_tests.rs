@@ -96,6 +96,19 @@ impl Setup {
         s
     }
 
+    /// [`Setup::parallel`] with polygon 2 moved to a black square over `[lo, hi]^2` at
+    /// z = 0.5, between the emitter and the receiver.
+    fn parallel_under_black_square(lo: f64, hi: f64) -> Setup {
+        let mut polygons = Setup::parallel().scene.polygons;
+        polygons[2] = quad(
+            [[lo, lo, 0.5], [hi, lo, 0.5], [hi, hi, 0.5], [lo, hi, 0.5]],
+            0.0,
+            0.0,
+            2,
+        );
+        Setup::new(polygons, 0.25)
+    }
+
     /// The shot of `node` of polygon `p`, as the solver builds it.
     fn shot(&self, p: usize, node: NodeId) -> Shot {
         let poly = &self.scene.polygons[p];
@@ -777,19 +790,7 @@ fn a_node_hidden_behind_another_polygon_is_no_gap() {
     // Polygon 2 is a black square at z = 0.5 over [0.2, 0.55]^2, between the emitter and the
     // hidden node (2, 1, 1), whose centre (0.375, 0.375, 0) it hides from (0.5, 0.5, 1): the
     // segment crosses z = 0.5 at (0.4375, 0.4375).
-    let mut polygons = Setup::parallel().scene.polygons;
-    polygons[2] = quad(
-        [
-            [0.2, 0.2, 0.5],
-            [0.55, 0.2, 0.5],
-            [0.55, 0.55, 0.5],
-            [0.2, 0.55, 0.5],
-        ],
-        0.0,
-        0.0,
-        2,
-    );
-    let s = Setup::new(polygons, 0.25);
+    let s = Setup::parallel_under_black_square(0.2, 0.55);
     let hidden = node(2, 1, 1);
     let (links, stats) = decode_with_polygon_2_over(&s, hidden);
     assert!(links.iter().all(|l| l.node != hidden || l.polygon != 1));
@@ -1016,19 +1017,7 @@ fn a_link_is_not_refined_where_a_finer_node_is_hidden_or_it_is_partially_occlude
     // A black square at z = 0.5 over [0.53, 0.6]^2: from the shooter's centre (0.25, 0.25, 1)
     // it hides the receiver's [0.81, 0.95]^2, which holds the centre (0.875, 0.875) of leaf
     // (2, 3, 3) but no other leaf's, nor that of its parent (1, 1, 1) at (0.75, 0.75).
-    let mut polygons = Setup::parallel().scene.polygons;
-    polygons[2] = quad(
-        [
-            [0.53, 0.53, 0.5],
-            [0.6, 0.53, 0.5],
-            [0.6, 0.6, 0.5],
-            [0.53, 0.6, 0.5],
-        ],
-        0.0,
-        0.0,
-        2,
-    );
-    let s = Setup::new(polygons, 0.25);
+    let s = Setup::parallel_under_black_square(0.53, 0.6);
     let (shot, grid) = corner_shot_of_the_root(&s, true);
     let (links, stats) = decode_refined(&s, &shot, &grid, 2);
     assert_eq!(stats.refined, 1);
@@ -1051,19 +1040,7 @@ fn a_link_is_not_refined_where_a_finer_node_is_hidden_or_it_is_partially_occlude
     // at level 1, with a black square at z = 0.5 over [0.5, 0.75]^2 hiding its quarter
     // [0.5, 1]^2 from (0.5, 0.5, 1): that quarter's neighbours (1, 1, 0) and (1, 0, 1) are
     // partial.
-    let mut polygons = Setup::parallel().scene.polygons;
-    polygons[2] = quad(
-        [
-            [0.5, 0.5, 0.5],
-            [0.75, 0.5, 0.5],
-            [0.75, 0.75, 0.5],
-            [0.5, 0.75, 0.5],
-        ],
-        0.0,
-        0.0,
-        2,
-    );
-    let s = Setup::new(polygons, 0.25);
+    let s = Setup::parallel_under_black_square(0.5, 0.75);
     let shot = s.shot(0, NodeId::ROOT);
     let mut grid = Grid::new(R);
     let n = 256;
