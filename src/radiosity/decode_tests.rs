@@ -134,8 +134,22 @@ impl Setup {
     ) -> (Vec<Link>, DecodeStats) {
         // The painted pictures are not projections of the scene, so a node's centre may fall
         // into another node's pixels: gaps off (their own test paints a true projection).
+        self.decode_as(grid, shot, variant, occlusion, false, 0)
+    }
+
+    /// Decodes `grid` as `shot`'s read-back, gaps linked or not, links refined `refine` levels.
+    fn decode_as(
+        &self,
+        grid: &Grid,
+        shot: &Shot,
+        variant: Variant,
+        occlusion: bool,
+        gaps: bool,
+        refine: u8,
+    ) -> (Vec<Link>, DecodeStats) {
         let mut decoder = Decoder::new(&self.hierarchy).unwrap();
-        decoder.set_gaps(false);
+        decoder.set_gaps(gaps);
+        decoder.set_refine(refine);
         let mut links = Vec::new();
         let stats = decoder.decode_with(
             &grid.readback(),
@@ -697,23 +711,29 @@ fn a_shot_forgets_the_nodes_of_the_shots_before_even_across_the_epoch_wrap() {
 /// level-2 node that holds it, except that the points of `hidden` paint `instead` (its
 /// neighbour's pixel, as when the node falls between pixel centres, or another polygon's).
 fn projected_receiver(s: &Setup, hidden: NodeId, instead: [f32; 4]) -> Grid {
-    let shot = s.shot(0, NodeId::ROOT);
+    paint_receiver(&s.shot(0, NodeId::ROOT), |p| {
+        let leaf = node(2, (p.x * 4.0) as u32, (p.y * 4.0) as u32);
+        if leaf == hidden {
+            instead
+        } else {
+            pixel(1, leaf, under_emitter_ff(p.x, p.y) as f32)
+        }
+    })
+}
+
+/// `shot`'s read-back of the unit receiver at z = 0 (polygon 1) as a rasteriser would see it:
+/// a 256 x 256 grid of points on it, each painting the pixel its direction falls in with
+/// `paint(point)`.
+fn paint_receiver(shot: &Shot, paint: impl Fn(DVec3) -> [f32; 4]) -> Grid {
     let mut grid = Grid::new(R);
     let n = 256;
     for j in 0..n {
         for i in 0..n {
             let (u, v) = ((i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64);
             let p = DVec3::new(u, v, 0.0);
-            let leaf = node(2, (u * 4.0) as u32, (v * 4.0) as u32);
-            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
-                continue;
-            };
-            let value = if leaf == hidden {
-                instead
-            } else {
-                pixel(1, leaf, under_emitter_ff(u, v) as f32)
-            };
-            grid.set(x, y, value);
+            if let Some((x, y)) = pixel_of_direction(shot, p - shot.centre) {
+                grid.set(x, y, paint(p));
+            }
         }
     }
     grid
@@ -772,17 +792,7 @@ fn a_visible_node_between_pixel_centres_is_linked_with_its_analytic_value() {
 /// polygon 2's root; decoded with hybrid-clamp.
 fn decode_with_polygon_2_over(s: &Setup, node: NodeId) -> (Vec<Link>, DecodeStats) {
     let grid = projected_receiver(s, node, pixel(2, NodeId::ROOT, 0.1));
-    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
-    let mut links = Vec::new();
-    let stats = decoder.decode(
-        &grid.readback(),
-        &s.shot(0, NodeId::ROOT),
-        &s.hierarchy,
-        &s.scene,
-        Variant::HybridClamp,
-        &mut links,
-    );
-    (links, stats)
+    decode_refined(s, &s.shot(0, NodeId::ROOT), &grid, 0)
 }
 
 #[test]
@@ -904,47 +914,21 @@ fn a_sub_pixel_root_takes_its_pixel_count_in_the_hybrid_variants() {
 /// polygon 2 first (when `occluder`), which show polygon 2.
 fn corner_shot_of_the_root(s: &Setup, occluder: bool) -> (Shot, Grid) {
     let shot = s.shot(0, node(1, 0, 0));
-    let mut grid = Grid::new(R);
-    let n = 256;
     let root_ff = point_to_polygon(DVec3::new(0.5, 0.5, 0.0), DVec3::Z, &shot.corners) as f32;
-    for j in 0..n {
-        for i in 0..n {
-            let p = DVec3::new(
-                (i as f64 + 0.5) / n as f64,
-                (j as f64 + 0.5) / n as f64,
-                0.0,
-            );
-            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
-                continue;
-            };
-            let hidden = occluder && blocks(&s.scene.polygons[2], shot.centre, p);
-            grid.set(
-                x,
-                y,
-                if hidden {
-                    pixel(2, NodeId::ROOT, 0.0)
-                } else {
-                    pixel(1, NodeId::ROOT, root_ff)
-                },
-            );
+    let grid = paint_receiver(&shot, |p| {
+        if occluder && blocks(&s.scene.polygons[2], shot.centre, p) {
+            pixel(2, NodeId::ROOT, 0.0)
+        } else {
+            pixel(1, NodeId::ROOT, root_ff)
         }
-    }
+    });
     (shot, grid)
 }
 
+/// Decodes `grid` as `shot`'s read-back with hybrid-clamp, gaps on, links refined `levels`
+/// levels (0: off).
 fn decode_refined(s: &Setup, shot: &Shot, grid: &Grid, levels: u8) -> (Vec<Link>, DecodeStats) {
-    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
-    decoder.set_refine(levels);
-    let mut links = Vec::new();
-    let stats = decoder.decode(
-        &grid.readback(),
-        shot,
-        &s.hierarchy,
-        &s.scene,
-        Variant::HybridClamp,
-        &mut links,
-    );
-    (links, stats)
+    s.decode_as(grid, shot, Variant::HybridClamp, true, true, levels)
 }
 
 #[test]
@@ -1042,25 +1026,15 @@ fn a_link_is_not_refined_where_a_finer_node_is_hidden_or_it_is_partially_occlude
     // partial.
     let s = Setup::parallel_under_black_square(0.5, 0.75);
     let shot = s.shot(0, NodeId::ROOT);
-    let mut grid = Grid::new(R);
-    let n = 256;
-    for j in 0..n {
-        for i in 0..n {
-            let (u, v) = ((i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64);
-            let p = DVec3::new(u, v, 0.0);
-            let Some((x, y)) = pixel_of_direction(&shot, p - shot.centre) else {
-                continue;
-            };
-            let quarter = node(1, (u * 2.0) as u32, (v * 2.0) as u32);
-            let value = if blocks(&s.scene.polygons[2], shot.centre, p) {
-                pixel(2, NodeId::ROOT, 0.0)
-            } else {
-                let c = quarter.centre(&s.scene.polygons[1]);
-                pixel(1, quarter, under_emitter_ff(c.x, c.y) as f32)
-            };
-            grid.set(x, y, value);
+    let grid = paint_receiver(&shot, |p| {
+        if blocks(&s.scene.polygons[2], shot.centre, p) {
+            pixel(2, NodeId::ROOT, 0.0)
+        } else {
+            let quarter = node(1, (p.x * 2.0) as u32, (p.y * 2.0) as u32);
+            let c = quarter.centre(&s.scene.polygons[1]);
+            pixel(1, quarter, under_emitter_ff(c.x, c.y) as f32)
         }
-    }
+    });
     let (links, stats) = decode_refined(&s, &shot, &grid, 2);
     assert_eq!(stats.partial, 2);
     for q in [node(1, 1, 0), node(1, 0, 1)] {
