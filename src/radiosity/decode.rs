@@ -23,7 +23,9 @@
 //! costs O(pixels + seen nodes x depth), never O(nodes).
 
 use crate::error::{try_vec, Result};
-use crate::radiosity::formfactor::{point_to_polygon, point_to_polygon_table, AcosMode, AcosTable};
+use crate::radiosity::formfactor::{
+    differential_area, point_to_polygon, point_to_polygon_table, AcosMode, AcosTable,
+};
 use crate::radiosity::hemicube::{
     delta_form_factors, face_matrices, fill_delta_form_factors, pixel_count, pixel_of_direction_in,
     Readback, Shot,
@@ -512,18 +514,15 @@ impl Decoder {
             stack.clear();
             stack.push((l.node, l.form_factor));
             while let Some((node, f)) = stack.pop() {
-                let split =
-                    node.level < bottom && may_vary(node, polygon, shot, shooter_diagonal) && {
+                let centre = node.centre(polygon);
+                let split = node.level < bottom
+                    && may_vary(node, centre, polygon, shot, shooter_diagonal)
+                    && {
                         let children = node.children();
                         // Far from the shooter each child's value is the node's times the ratio
                         // of their differential-area factors (a few flops, no angles; the
                         // ratio's error falls as the square of shooter size over distance).
-                        let far = far_factor(
-                            node.centre(polygon),
-                            polygon.normal,
-                            shot,
-                            shooter_diagonal,
-                        );
+                        let far = far_factor(centre, polygon.normal, shot, shooter_diagonal);
                         let fc = children.map(|c| {
                             if h.area(l.polygon, c) <= 0.0 {
                                 return None;
@@ -761,23 +760,29 @@ fn far_factor(x: DVec3, n: DVec3, shot: &Shot, shooter_diagonal: f64) -> Option<
     if r2 <= (FAR_DIAGONALS * shooter_diagonal).powi(2) {
         return None;
     }
-    let (cos_r, cos_s) = (n.dot(v), -shot.normal.dot(v));
-    (cos_r > 0.0 && cos_s > 0.0).then(|| cos_r * cos_s / (r2 * r2))
+    differential_area(v, r2, n, shot.normal, 1.0)
 }
 
 /// Beyond this many shooter diagonals a child's value comes from the differential-area ratio
 /// (the factor itself is within 4-7 % of the exact one at 2, the ratio of two much closer).
 const FAR_DIAGONALS: f64 = 2.0;
 
-/// Whether the analytic factor to the shooter may vary by [`REFINE_SPREAD`] across `node`:
+/// Whether the analytic factor to the shooter may vary by [`REFINE_SPREAD`] across `node`
+/// (centred at `centre`):
 /// false only where the differential-area estimate of its relative variation,
 /// `s / r * (2 + tan theta_r + tan theta_s)` over the node's diagonal `s` at distance `r`,
 /// is below it, and the shooter is farther than two of its diagonals (nearer, the factor of
 /// a point is not a differential area's). A cheap test ahead of the four evaluations.
-fn may_vary(node: NodeId, polygon: &Polygon, shot: &Shot, shooter_diagonal: f64) -> bool {
+fn may_vary(
+    node: NodeId,
+    centre: DVec3,
+    polygon: &Polygon,
+    shot: &Shot,
+    shooter_diagonal: f64,
+) -> bool {
     let c = node.corners(polygon);
     let s = (c[2] - c[0]).length().max((c[3] - c[1]).length());
-    let v = shot.centre - node.centre(polygon);
+    let v = shot.centre - centre;
     let r = v.length();
     if r <= 2.0 * shooter_diagonal {
         return true;

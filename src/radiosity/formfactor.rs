@@ -44,6 +44,14 @@ const ON_EDGE_SINE: f64 = 1e-12;
 /// tangent plane (a floor point under a unit wall's edge midpoint gives 0.5). A receiver exactly
 /// on a vertex has no unique limit (it depends on the approach direction); the two edges meeting
 /// there then contribute 0.
+/// The differential-area factor from a receiving point (unit normal `n`) to a small patch at
+/// offset `v` from it (`r2 = |v|^2`, the patch's unit normal `m`, its area over pi `area_pi`):
+/// `cos_r cos_s A / (pi r^2) = (n.v)(-m.v) area_pi / r^4`. `None` where either faces away.
+pub fn differential_area(v: DVec3, r2: f64, n: DVec3, m: DVec3, area_pi: f64) -> Option<f64> {
+    let (cos_r, cos_s) = (n.dot(v), -m.dot(v));
+    (cos_r > 0.0 && cos_s > 0.0).then(|| cos_r * cos_s * area_pi / (r2 * r2))
+}
+
 pub fn point_to_polygon(x: DVec3, n: DVec3, corners: &[DVec3]) -> f64 {
     polygon_sum(x, n, corners, &|c_len: f64, d: f64, _r_lens: f64| {
         c_len.atan2(d)

@@ -23,7 +23,7 @@
 //! their share and the far ones give it up. Pure geometry on the `f64` form factor; the
 //! solver applies it (docs/method.md, section 1.7).
 
-use super::formfactor::point_to_polygon;
+use super::formfactor::{differential_area, point_to_polygon};
 use super::hierarchy::Hierarchy;
 use super::node::NodeId;
 use crate::scene::{Polygon, Rgb};
@@ -85,11 +85,7 @@ impl Part {
         if r2 <= self.far2 {
             return point_to_polygon(x, n, &self.corners).max(0.0);
         }
-        let (cos_r, cos_s) = (n.dot(v), -normal.dot(v));
-        if cos_r <= 0.0 || cos_s <= 0.0 {
-            return 0.0;
-        }
-        cos_r * cos_s * self.area_pi / (r2 * r2)
+        differential_area(v, r2, n, normal, self.area_pi).unwrap_or(0.0)
     }
 }
 
