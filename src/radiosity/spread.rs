@@ -45,6 +45,12 @@ pub const UNIFORM: f64 = 0.05;
 /// area's.
 pub const FAR_DIAGONALS: f64 = 2.0;
 
+/// Distance, in part diagonals, beyond which (and within [`FAR_DIAGONALS`]) a part's factor is
+/// the sum of its four quarters' differential-area factors: each quarter then lies at least
+/// about twice its own diagonal away, where one differential area is as close as a whole
+/// part is at [`FAR_DIAGONALS`]. Nearer, the exact polygon factor.
+pub const QUARTER_DIAGONALS: f64 = 1.0;
+
 /// One part of a shooter node.
 #[derive(Clone, Copy, Debug)]
 struct Part {
@@ -55,6 +61,10 @@ struct Part {
     area_pi: f64,
     /// Squared distance beyond which the part counts as a differential area.
     far2: f64,
+    /// Squared distance beyond which the part counts as its four quarters' differential areas.
+    quarter2: f64,
+    /// The quarters' centres.
+    quarters: [DVec3; 4],
 }
 
 impl Part {
@@ -72,6 +82,12 @@ impl Part {
             centre: 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]),
             area_pi: area / std::f64::consts::PI,
             far2: (FAR_DIAGONALS * FAR_DIAGONALS) * diagonal2,
+            quarter2: (QUARTER_DIAGONALS * QUARTER_DIAGONALS) * diagonal2,
+            quarters: [(0.25, 0.25), (0.75, 0.25), (0.75, 0.75), (0.25, 0.75)].map(|(u, v)| {
+                let bottom = corners[0].lerp(corners[1], u);
+                let top = corners[3].lerp(corners[2], u);
+                bottom.lerp(top, v)
+            }),
         }
     }
 
@@ -82,10 +98,23 @@ impl Part {
     fn form_factor(&self, x: DVec3, n: DVec3, normal: DVec3) -> f64 {
         let v = self.centre - x;
         let r2 = v.length_squared();
-        if r2 <= self.far2 {
-            return point_to_polygon(x, n, &self.corners).max(0.0);
+        if r2 > self.far2 {
+            return differential_area(v, r2, n, normal, self.area_pi).unwrap_or(0.0);
         }
-        differential_area(v, r2, n, normal, self.area_pi).unwrap_or(0.0)
+        if r2 > self.quarter2 {
+            // The quarters' areas are a quarter of the part's to within its warp, which the
+            // hierarchy's nodes (bilinear patches of planar polygons) do not have.
+            let a = 0.25 * self.area_pi;
+            return self
+                .quarters
+                .iter()
+                .map(|&q| {
+                    let v = q - x;
+                    differential_area(v, v.length_squared(), n, normal, a).unwrap_or(0.0)
+                })
+                .sum();
+        }
+        point_to_polygon(x, n, &self.corners).max(0.0)
     }
 }
 
@@ -329,6 +358,33 @@ mod tests {
             let (near, far) = (error(FAR_DIAGONALS * 1.0001), error(2.0 * FAR_DIAGONALS));
             assert!(near.abs() < 0.08, "{near}");
             assert!(far.abs() < 0.3 * near.abs() + 1e-3, "{far} against {near}");
+        }
+    }
+
+    /// Between [`QUARTER_DIAGONALS`] and [`FAR_DIAGONALS`] the quarters' differential areas
+    /// against the polygon factor: within 8 % where they take over (measured 3.2 % along the
+    /// normal, 0.5 % at 37 degrees, 7.9 % at 72; one differential area: 17, 0.5 and 23 %), and
+    /// closer to it than the whole part's one differential area there.
+    #[test]
+    fn near_parts_are_their_quarters_differential_areas_within_eight_percent() {
+        let (scene, h) = half_dark();
+        let poly = &scene.polygons[0];
+        let d = NodeId::new(2, 0, 0);
+        let part = Part::new(d.corners(poly), h.unshot(0, d));
+        let diagonal = (part.corners[2] - part.corners[0]).length();
+        let down = v(0.0, 0.0, -1.0);
+        for (dx, dz) in [(0.0, 1.0), (0.6, 0.8), (0.9, 0.3)] {
+            let x =
+                part.centre + v(dx, 0.0, dz).normalize() * (QUARTER_DIAGONALS * 1.0001 * diagonal);
+            let exact = point_to_polygon(x, down, &part.corners);
+            let quarters = part.form_factor(x, down, poly.normal) / exact - 1.0;
+            let v = part.centre - x;
+            let one = differential_area(v, v.length_squared(), down, poly.normal, part.area_pi)
+                .unwrap()
+                / exact
+                - 1.0;
+            assert!(quarters.abs() < 0.08, "{quarters}");
+            assert!(quarters.abs() < one.abs(), "{quarters} against {one}");
         }
     }
 
