@@ -99,6 +99,7 @@ pub enum Setting {
     ReferencePaths,
     BenchSweep,
     BenchMaxShots,
+    BudgetRepeats,
     DifferenceScale,
 }
 
@@ -131,6 +132,7 @@ impl Setting {
             Setting::ReferencePaths => "reference_paths",
             Setting::BenchSweep => "bench_sweep",
             Setting::BenchMaxShots => "bench_max_shots",
+            Setting::BudgetRepeats => "budget_repeats",
             Setting::DifferenceScale => "difference_scale",
         }
     }

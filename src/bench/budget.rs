@@ -6,13 +6,19 @@
 //! `log2(e(h) / e(h / 2))`: about 1 or 2 while that source dominates, about 0 once another
 //! source (or the reference's own error) is the floor.
 //!
+//! One solve's error carries the noise of its shot order: a small change anywhere (the LOD bias
+//! moved by 0.01) reorders the shots and moves the error by up to a point in a furnished room.
+//! With `repeats` above 1 each row is the mean of that many solves, the first at the row's
+//! settings and the others with the LOD bias moved by [`REPEAT_NUDGE`] times -1, +1, -2, +2,
+//! ..., and its spread (largest less smallest lit error) is reported beside it.
+//!
 //! The knobs: the shooter size (`--shooter-size`, how finely an area light or a bright wall is
 //! shot), the receiver patch size (`--patch-size`, the leaves), the hemicube resolution
 //! (`--hemicube` with `--hemicube-min` at a quarter of it, as the defaults are) and the LOD
 //! bias (`--lod-bias`, the level at which receivers are linked: lower is finer).
 
 use super::sweep::measure;
-use crate::error::Result;
+use crate::error::{Error, Result, Setting};
 use crate::radiosity::solver::SolveSettings;
 use crate::reference::Reference;
 use crate::scene::Scene;
@@ -37,6 +43,38 @@ pub struct BudgetRow {
     /// RMS and largest relative error over the lit reference patches.
     pub rms_lit: f64,
     pub max_lit: f64,
+    /// Solves behind the row, and the largest less the smallest of their lit RMS errors (0 for
+    /// one solve). The other fields are their means (`max_lit` their largest).
+    pub repeats: usize,
+    pub lit_spread: f64,
+}
+
+/// The LOD-bias step between a row's repeated solves: small enough to leave the
+/// discretisation as it is, large enough to change some pixels' levels and so the shot order.
+pub const REPEAT_NUDGE: f32 = 0.01;
+
+/// The most solves a row may average (`--repeats`).
+pub const MAX_REPEATS: usize = 9;
+
+/// `repeats` is 1 to [`MAX_REPEATS`].
+pub fn check_repeats(repeats: usize) -> Result<()> {
+    if (1..=MAX_REPEATS).contains(&repeats) {
+        return Ok(());
+    }
+    Err(Error::Setting {
+        setting: Setting::BudgetRepeats,
+        msg: format!("must be 1 to {MAX_REPEATS}, got {repeats}"),
+    })
+}
+
+/// The LOD-bias offset of a row's `j`-th solve: 0, then -1, +1, -2, +2, ... nudges.
+pub fn repeat_offset(j: usize) -> f32 {
+    let k = j.div_ceil(2) as f32;
+    if j % 2 == 1 {
+        -k * REPEAT_NUDGE
+    } else {
+        k * REPEAT_NUDGE
+    }
 }
 
 /// A knob: its CLI name, its default value in `base`, and how a value is applied. `finer`
@@ -86,8 +124,9 @@ fn knobs() -> [Knob; 4] {
 }
 
 /// Solves `base` and each knob moved `steps` (e.g. `[-1, 1, 2]`) halvings from its default, to
-/// unshot `until` of the emitted power or `max_shots`, and measures each against `reference`.
-/// `progress(done, total)` after each solve.
+/// unshot `until` of the emitted power or `max_shots`, and measures each against `reference`;
+/// `repeats` solves a row (the module doc), 1 to [`MAX_REPEATS`]. `progress(done, total)`
+/// after each solve.
 #[allow(clippy::too_many_arguments)]
 pub fn budget(
     gpu: &Gpu,
@@ -97,8 +136,10 @@ pub fn budget(
     steps: &[i32],
     until: f64,
     max_shots: usize,
+    repeats: usize,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<BudgetRow>> {
+    check_repeats(repeats)?;
     let mut plan: Vec<(&'static str, f64, i32, SolveSettings)> =
         vec![("default", 0.0, 0, base.clone())];
     for k in knobs() {
@@ -112,29 +153,63 @@ pub fn budget(
             }
         }
     }
-    let total = plan.len();
-    let mut rows = Vec::with_capacity(total);
-    for (i, (knob, value, step, s)) in plan.into_iter().enumerate() {
-        let m = measure(gpu, scene, &s, reference, &[max_shots], until, true)?;
-        // `measure` always records where the solve stopped.
-        let Some(last) = m.checkpoints.last() else {
-            continue;
-        };
-        let (error, lit) = (&last.error, &last.lit);
-        rows.push(BudgetRow {
-            knob,
-            value,
-            step,
-            shots: last.shots,
-            time_s: last.time_s,
-            unshot_fraction: last.unshot_fraction,
-            rms_all: error.rms_rel_error,
-            rms_lit: lit.rms_rel_error,
-            max_lit: lit.max_rel_error,
-        });
-        progress(i + 1, total);
+    let total = plan.len() * repeats;
+    let mut rows = Vec::with_capacity(plan.len());
+    let mut done = 0;
+    for (knob, value, step, s) in plan {
+        let mut solves = Vec::with_capacity(repeats);
+        for j in 0..repeats {
+            let mut s = s.clone();
+            s.lod_bias += repeat_offset(j);
+            let m = measure(gpu, scene, &s, reference, &[max_shots], until, true)?;
+            // `measure` always records where the solve stopped.
+            if let Some(last) = m.checkpoints.last() {
+                solves.push(BudgetRow {
+                    knob,
+                    value,
+                    step,
+                    shots: last.shots,
+                    time_s: last.time_s,
+                    unshot_fraction: last.unshot_fraction,
+                    rms_all: last.error.rms_rel_error,
+                    rms_lit: last.lit.rms_rel_error,
+                    max_lit: last.lit.max_rel_error,
+                    repeats: 1,
+                    lit_spread: 0.0,
+                });
+            }
+            done += 1;
+            progress(done, total);
+        }
+        if let Some(row) = mean_row(&solves) {
+            rows.push(row);
+        }
     }
     Ok(rows)
+}
+
+/// The mean of one row's solves (`max_lit` their largest, `lit_spread` their lit errors'
+/// range); `None` for none.
+fn mean_row(solves: &[BudgetRow]) -> Option<BudgetRow> {
+    let first = solves.first()?;
+    let n = solves.len() as f64;
+    let mean = |f: fn(&BudgetRow) -> f64| solves.iter().map(f).sum::<f64>() / n;
+    let (lo, hi) = solves
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+            (lo.min(r.rms_lit), hi.max(r.rms_lit))
+        });
+    Some(BudgetRow {
+        shots: (solves.iter().map(|r| r.shots).sum::<usize>() as f64 / n).round() as usize,
+        time_s: mean(|r| r.time_s),
+        unshot_fraction: mean(|r| r.unshot_fraction),
+        rms_all: mean(|r| r.rms_all),
+        rms_lit: mean(|r| r.rms_lit),
+        max_lit: solves.iter().map(|r| r.max_lit).fold(0.0, f64::max),
+        repeats: solves.len(),
+        lit_spread: hi - lo,
+        ..first.clone()
+    })
 }
 
 /// `log2(e_coarse / e_fine)`: the observed order of one halving (NaN where undefined).
@@ -148,6 +223,7 @@ pub fn observed_order(e_coarse: f64, e_fine: f64) -> f64 {
 
 /// The budget as a Markdown table, knob by knob from coarse to fine with the default row in
 /// each, and the observed order of the lit error for each step towards finer.
+/// "spread" is a repeated row's range of lit errors in points (`-` for one solve).
 /// `reference_error` is the reference's own error estimate over the lit patches: a path-traced
 /// reference's noise, which adds to every row's lit RMS in quadrature; the column "lit, less
 /// noise" takes it out again, and the order is of that column.
@@ -158,23 +234,32 @@ pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
             .max(0.0)
             .sqrt()
     };
+    // The range of a repeated row's lit errors, in points.
+    let spread = |r: &BudgetRow| {
+        if r.repeats > 1 {
+            format!("{:.2}", 100.0 * r.lit_spread)
+        } else {
+            "-".to_string()
+        }
+    };
     let default = rows.iter().find(|r| r.knob == "default");
     let _ = writeln!(
         out,
-        "| knob | value | shots | time s | RMS lit | lit, less noise | max lit | RMS all | order (lit) |"
+        "| knob | value | shots | time s | RMS lit | lit, less noise | spread | max lit | RMS all | order (lit) |"
     );
     let _ = writeln!(
         out,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     if let Some(d) = default {
         let _ = writeln!(
             out,
-            "| defaults | - | {} | {:.1} | {:.2} % | {:.2} % | {:.0} % | {:.2} % | - |",
+            "| defaults | - | {} | {:.1} | {:.2} % | {:.2} % | {} | {:.0} % | {:.2} % | - |",
             d.shots,
             d.time_s,
             100.0 * d.rms_lit,
             100.0 * less_noise(d.rms_lit),
+            spread(d),
             100.0 * d.max_lit,
             100.0 * d.rms_all
         );
@@ -209,11 +294,12 @@ pub fn budget_table(rows: &[BudgetRow], reference_error: f64) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {name} | {value} | {} | {:.1} | {:.2} % | {:.2} % | {:.0} % | {:.2} % | {order} |",
+                "| {name} | {value} | {} | {:.1} | {:.2} % | {:.2} % | {} | {:.0} % | {:.2} % | {order} |",
                 r.shots,
                 r.time_s,
                 100.0 * r.rms_lit,
                 100.0 * less_noise(r.rms_lit),
+                spread(r),
                 100.0 * r.max_lit,
                 100.0 * r.rms_all
             );
@@ -243,7 +329,36 @@ mod tests {
             rms_all: rms_lit,
             rms_lit,
             max_lit: rms_lit,
+            repeats: 1,
+            lit_spread: 0.0,
         }
+    }
+
+    #[test]
+    fn repeated_solves_move_the_lod_bias_by_nudges_either_way() {
+        let offsets: Vec<f32> = (0..5).map(repeat_offset).collect();
+        let n = REPEAT_NUDGE;
+        assert_eq!(offsets, vec![0.0, -n, n, -2.0 * n, 2.0 * n]);
+    }
+
+    #[test]
+    fn a_repeated_row_is_the_mean_of_its_solves_with_their_spread() {
+        let solves = [
+            row("default", 0, 0.04),
+            row("default", 0, 0.06),
+            row("default", 0, 0.08),
+        ];
+        let mut solves = solves.to_vec();
+        solves[2].shots = 4;
+        let m = mean_row(&solves).unwrap();
+        assert!((m.rms_lit - 0.06).abs() < 1e-15, "{}", m.rms_lit);
+        assert!((m.lit_spread - 0.04).abs() < 1e-15, "{}", m.lit_spread);
+        assert_eq!((m.repeats, m.shots, m.max_lit), (3, 2, 0.08));
+        assert!(mean_row(&[]).is_none());
+        let t = budget_table(&[m], 0.0);
+        assert!(t.contains("| 6.00 % | 6.00 % | 4.00 | 8 % |"), "{t}");
+        let one = budget_table(&[row("default", 0, 0.05)], 0.0);
+        assert!(one.contains("| 5.00 % | 5.00 % | - | 5 % |"), "{one}");
     }
 
     #[test]

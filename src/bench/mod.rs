@@ -48,7 +48,7 @@ mod plot;
 mod sweep;
 mod tables;
 
-pub use budget::{budget, budget_table, observed_order, BudgetRow};
+pub use budget::{budget, budget_table, check_repeats, observed_order, BudgetRow};
 pub use error::{lit_error, patch_errors, solution_error, LitError, PatchError, LIT_FRACTION};
 pub use plot::svg;
 pub use sweep::{

@@ -54,6 +54,11 @@ pub(crate) struct BenchArgs {
     /// finer, each to --until; prints the table with the observed orders and writes budget.md.
     #[arg(long)]
     pub budget: bool,
+    /// With --budget: each row the mean of K solves, the LOD bias moved by 0.01 x -1, +1, -2,
+    /// +2, ... in all but the first (their order of shots differs), with the lit errors' spread
+    /// (1 to 9) [default: 1].
+    #[arg(long, value_name = "K", requires = "budget")]
+    pub repeats: Option<usize>,
     #[command(flatten)]
     pub device: DeviceArgs,
 }
@@ -92,7 +97,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     }
     let gpu = miprad::session::open_gpu(&args.device.desc())?;
     if args.budget {
-        return budget(&gpu, &scene, &base, &settings);
+        return budget(&gpu, &scene, &base, &settings, args.repeats.unwrap_or(1));
     }
     eprintln!(
         "{} configurations on {}; reference {} (computed once, then cached in {})",
@@ -149,7 +154,9 @@ fn budget(
     scene: &miprad::scene::Scene,
     base: &SolveSettings,
     settings: &BenchSettings,
+    repeats: usize,
 ) -> Result<()> {
+    bench::check_repeats(repeats)?;
     let path = settings.out_dir.join("budget.md");
     check_writable(&path)?;
     eprintln!(
@@ -169,12 +176,18 @@ fn budget(
         &[-1, 1, 2],
         settings.until,
         cap,
+        repeats,
         |done, total| eprintln!("budget: {done}/{total} solves"),
     )?;
     miprad::session::check_validation(gpu)?;
     let table = bench::budget_table(&rows, reference.own_error.lit.total);
+    let how = if repeats > 1 {
+        format!("each row the mean of {repeats} solves (the LOD bias moved by 0.01 x -1, +1, ... in all but the first) with the spread of their lit error")
+    } else {
+        "one solve a row".to_string()
+    };
     let text = format!(
-        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), against the reference ({}); RMS over the lit patches, the same less the reference's noise, largest lit patch, RMS over all patches; order: log2 of the lit error's fall (less noise) per halving.\n\n{table}",
+        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), {how}, against the reference ({}); RMS over the lit patches, the same less the reference's noise, largest lit patch, RMS over all patches; order: log2 of the lit error's fall (less noise) per halving.\n\n{table}",
         scene.name, settings.until, settings.reference.describe()
     );
     print!("{table}");

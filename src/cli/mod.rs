@@ -87,6 +87,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::ReferenceRays => "--reference-rays",
         Setting::ReferencePaths => "--reference-paths",
         Setting::BenchMaxShots => "--max-shots",
+        Setting::BudgetRepeats => "--repeats",
         Setting::DifferenceScale => "--difference-scale",
         Setting::MinPowerFraction
         | Setting::Ambient
@@ -224,6 +225,7 @@ mod tests {
             Setting::ReferenceLevel,
             Setting::ReferenceRays,
             Setting::BenchMaxShots,
+            Setting::BudgetRepeats,
             Setting::DifferenceScale,
         ] {
             let f = flag(s);
