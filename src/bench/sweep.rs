@@ -30,6 +30,10 @@ pub const REFERENCE_PATCH_BUDGET: usize = 4096;
 /// The refinement levels the sweep tries (`--refine-links`).
 pub const SWEEP_REFINE_LINKS: u8 = 3;
 
+/// The finer hemicube resolutions the full sweep solves the default settings at (each with
+/// `--hemicube-min` a quarter of it).
+pub const FINE_RES: [u32; 2] = [512, 1024];
+
 /// One point of the sweep: the settings that differ between configurations.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Config {
@@ -211,7 +215,8 @@ impl BenchSettings {
     /// Every variant at every resolution (64, 128, 256; quick: 64, 128) and LOD bias (0, 0.5,
     /// 1.5, 2.5; quick: 0.5, 1.5) with exact angles, plus hybrid-clamp with the acos table at
     /// R = 128 and every bias (the table at one resolution only, to bound the sweep), plus
-    /// hybrid-clamp at the default bias and every resolution with the paper's shooters.
+    /// hybrid-clamp at the default bias and every resolution with the paper's shooters, and
+    /// with links refined; the full sweep also the defaults at [`FINE_RES`].
     ///
     /// The biases: 0.5 is the solver's default (it turns nearest-mip rounding into a floor, so
     /// no node falls between pixel centres); 0 shows the nodes lost without it; +1 is one level
@@ -248,6 +253,11 @@ impl BenchSettings {
             res.iter()
                 .map(|&r| default_at(r).with_refine_links(SWEEP_REFINE_LINKS)),
         );
+        // The knob the error budget found to lead once the stop is the per-leaf one: the
+        // default settings at finer hemicubes (the full sweep only; R 1024 is most of its time).
+        if !quick {
+            out.extend(FINE_RES.iter().map(|&r| default_at(r)));
+        }
         out
     }
 
@@ -341,7 +351,12 @@ pub fn measure(
             next += 1;
         }
         let at_checkpoint = next < checkpoints.len() && checkpoints[next] == shots;
-        let finished = !stepped || shots >= cap || solver.unshot_fraction() <= until;
+        // Converged once the unshot power is under `until` per leaf too: per polygon an
+        // overshoot's debts cancel the fresh power beside them (the per-leaf sum is the
+        // larger, so it is only taken once the per-polygon one is under).
+        let finished = !stepped
+            || shots >= cap
+            || (solver.unshot_fraction() <= until && solver.leaf_unshot_fraction() <= until);
         let recorded = out.last().is_some_and(|k| k.shots == shots);
         if (at_checkpoint || finished) && !recorded {
             let t = Instant::now();

@@ -42,7 +42,8 @@ pub(crate) struct BenchArgs {
     /// Shot cap per configuration (default 4096; quick 256); checkpoints at powers of two.
     #[arg(long)]
     pub max_shots: Option<usize>,
-    /// Stop a configuration at unshot power F of emitted (default 1e-3; quick 1e-2).
+    /// Stop a configuration at unshot power F of emitted, per polygon and per leaf (an
+    /// overshoot's debts count) (default 1e-3; quick 1e-2).
     #[arg(long)]
     pub until: Option<f64>,
     #[arg(long, help = format!(

@@ -421,6 +421,18 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         }
     }
 
+    /// The unshot power as [`Solver::unshot_fraction`] counts it, but summed per leaf
+    /// ([`Hierarchy::leaf_unshot_magnitude`]): an overshoot's debts and the fresh power beside
+    /// them on one polygon both count. Never below [`Solver::unshot_fraction`]; O(nodes of the
+    /// polygons changed since the last call).
+    pub fn leaf_unshot_fraction(&mut self) -> f64 {
+        if self.emitted > 0.0 {
+            self.hierarchy.leaf_unshot_magnitude().iter().sum::<f64>() / self.emitted
+        } else {
+            0.0
+        }
+    }
+
     /// True when a stop condition holds.
     pub fn done(&self) -> bool {
         self.stop_reason().is_some()
