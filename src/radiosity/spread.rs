@@ -63,8 +63,13 @@ struct Part {
     far2: f64,
     /// Squared distance beyond which the part counts as its four quarters' differential areas.
     quarter2: f64,
-    /// The quarters' centres.
-    quarters: [DVec3; 4],
+    /// The quarters' centres and `area / pi` (a trapezoid's quarters differ in area).
+    quarters: [(DVec3, f64); 4],
+}
+
+/// The point at `(u, v)` of the bilinear patch on `c` (counter-clockwise from `(0, 0)`).
+fn bilinear(c: &[DVec3; 4], u: f64, v: f64) -> DVec3 {
+    c[0].lerp(c[1], u).lerp(c[3].lerp(c[2], u), v)
 }
 
 impl Part {
@@ -83,10 +88,14 @@ impl Part {
             area_pi: area / std::f64::consts::PI,
             far2: (FAR_DIAGONALS * FAR_DIAGONALS) * diagonal2,
             quarter2: (QUARTER_DIAGONALS * QUARTER_DIAGONALS) * diagonal2,
-            quarters: [(0.25, 0.25), (0.75, 0.25), (0.75, 0.75), (0.25, 0.75)].map(|(u, v)| {
-                let bottom = corners[0].lerp(corners[1], u);
-                let top = corners[3].lerp(corners[2], u);
-                bottom.lerp(top, v)
+            quarters: [(0.0, 0.0), (0.5, 0.0), (0.5, 0.5), (0.0, 0.5)].map(|(u, v)| {
+                let q = [(u, v), (u + 0.5, v), (u + 0.5, v + 0.5), (u, v + 0.5)]
+                    .map(|(a, b)| bilinear(&corners, a, b));
+                let area = 0.5 * (q[2] - q[0]).cross(q[3] - q[1]).length();
+                (
+                    bilinear(&corners, u + 0.25, v + 0.25),
+                    area / std::f64::consts::PI,
+                )
             }),
         }
     }
@@ -102,13 +111,10 @@ impl Part {
             return differential_area(v, r2, n, normal, self.area_pi).unwrap_or(0.0);
         }
         if r2 > self.quarter2 {
-            // The quarters' areas are a quarter of the part's to within its warp, which the
-            // hierarchy's nodes (bilinear patches of planar polygons) do not have.
-            let a = 0.25 * self.area_pi;
             return self
                 .quarters
                 .iter()
-                .map(|&q| {
+                .map(|&(q, a)| {
                     let v = q - x;
                     differential_area(v, v.length_squared(), n, normal, a).unwrap_or(0.0)
                 })
@@ -385,6 +391,25 @@ mod tests {
                 - 1.0;
             assert!(quarters.abs() < 0.08, "{quarters}");
             assert!(quarters.abs() < one.abs(), "{quarters} against {one}");
+        }
+    }
+
+    #[test]
+    fn a_trapezoids_quarters_hold_its_area_the_wide_end_more() {
+        // Bases 2 (y = 0) and 1 (y = 1), area 1.5: the quarters along the wide base hold
+        // 7/16 each (bases 2 and 1.5, height 0.5, halved), those along the narrow one 5/16.
+        let c = [
+            v(0.0, 0.0, 0.0),
+            v(2.0, 0.0, 0.0),
+            v(1.5, 1.0, 0.0),
+            v(0.5, 1.0, 0.0),
+        ];
+        let part = Part::new(c, [1.0; 3]);
+        let pi = std::f64::consts::PI;
+        let areas: Vec<f64> = part.quarters.iter().map(|&(_, a)| a * pi).collect();
+        assert!((areas.iter().sum::<f64>() - 1.5).abs() < 1e-12, "{areas:?}");
+        for (a, sixteenths) in areas.iter().zip([7.0, 7.0, 5.0, 5.0]) {
+            assert!((a - sixteenths / 16.0).abs() < 1e-12, "{areas:?}");
         }
     }
 
