@@ -347,19 +347,28 @@ mod tests {
     /// The far parts' differential-area factor against the polygon factor: within 8 % where
     /// it takes over (measured 4.2 % along the normal, 6.7 % at 72 degrees), falling as
     /// `1 / r^2` beyond.
-    #[test]
-    fn far_parts_are_differential_areas_within_eight_percent() {
+    /// A corner part of [`half_dark`]'s node two levels down, its diagonal and its polygon's
+    /// normal; and the directions the factor tests look at it from (along the normal, 37 and
+    /// 72 degrees off it), receivers facing down.
+    fn corner_part() -> (Part, f64, DVec3) {
         let (scene, h) = half_dark();
         let poly = &scene.polygons[0];
         let d = NodeId::new(2, 0, 0);
         let part = Part::new(d.corners(poly), h.unshot(0, d));
         let diagonal = (part.corners[2] - part.corners[0]).length();
+        (part, diagonal, poly.normal)
+    }
+    const DIRECTIONS: [(f64, f64); 3] = [(0.0, 1.0), (0.6, 0.8), (0.9, 0.3)];
+
+    #[test]
+    fn far_parts_are_differential_areas_within_eight_percent() {
+        let (part, diagonal, normal) = corner_part();
         let down = v(0.0, 0.0, -1.0);
-        for (dx, dz) in [(0.0, 1.0), (0.6, 0.8), (0.9, 0.3)] {
+        for (dx, dz) in DIRECTIONS {
             let error = |diagonals: f64| {
                 let x = part.centre + v(dx, 0.0, dz).normalize() * (diagonals * diagonal);
                 let exact = point_to_polygon(x, down, &part.corners);
-                part.form_factor(x, down, poly.normal) / exact - 1.0
+                part.form_factor(x, down, normal) / exact - 1.0
             };
             let (near, far) = (error(FAR_DIAGONALS * 1.0001), error(2.0 * FAR_DIAGONALS));
             assert!(near.abs() < 0.08, "{near}");
@@ -373,20 +382,15 @@ mod tests {
     /// closer to it than the whole part's one differential area there.
     #[test]
     fn near_parts_are_their_quarters_differential_areas_within_eight_percent() {
-        let (scene, h) = half_dark();
-        let poly = &scene.polygons[0];
-        let d = NodeId::new(2, 0, 0);
-        let part = Part::new(d.corners(poly), h.unshot(0, d));
-        let diagonal = (part.corners[2] - part.corners[0]).length();
+        let (part, diagonal, normal) = corner_part();
         let down = v(0.0, 0.0, -1.0);
-        for (dx, dz) in [(0.0, 1.0), (0.6, 0.8), (0.9, 0.3)] {
+        for (dx, dz) in DIRECTIONS {
             let x =
                 part.centre + v(dx, 0.0, dz).normalize() * (QUARTER_DIAGONALS * 1.0001 * diagonal);
             let exact = point_to_polygon(x, down, &part.corners);
-            let quarters = part.form_factor(x, down, poly.normal) / exact - 1.0;
+            let quarters = part.form_factor(x, down, normal) / exact - 1.0;
             let v = part.centre - x;
-            let one = differential_area(v, v.length_squared(), down, poly.normal, part.area_pi)
-                .unwrap()
+            let one = differential_area(v, v.length_squared(), down, normal, part.area_pi).unwrap()
                 / exact
                 - 1.0;
             assert!(quarters.abs() < 0.08, "{quarters}");
