@@ -26,7 +26,7 @@
 use super::formfactor::{differential_area, point_to_polygon};
 use super::hierarchy::Hierarchy;
 use super::node::NodeId;
-use crate::scene::{Polygon, Rgb};
+use crate::scene::{bilinear, Polygon, Rgb};
 use glam::DVec3;
 
 /// Levels below the shooter node the parts are taken at (16 parts), or the polygon's leaves.
@@ -65,11 +65,6 @@ struct Part {
     quarter2: f64,
     /// The quarters' centres and `area / pi` (a trapezoid's quarters differ in area).
     quarters: [(DVec3, f64); 4],
-}
-
-/// The point at `(u, v)` of the bilinear patch on `c` (counter-clockwise from `(0, 0)`).
-fn bilinear(c: &[DVec3; 4], u: f64, v: f64) -> DVec3 {
-    c[0].lerp(c[1], u).lerp(c[3].lerp(c[2], u), v)
 }
 
 impl Part {
