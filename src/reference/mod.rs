@@ -68,7 +68,7 @@ use std::time::Instant;
 pub const MAX_PATCHES: usize = 12_000;
 
 /// Bump when the reference's method changes, so old cache files are recomputed.
-const FORMAT: u32 = 2;
+const FORMAT: u32 = 3;
 
 /// How the reference is computed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -110,15 +110,24 @@ impl Sampler {
         self.cumulative.last().copied().unwrap_or(0.0)
     }
 
-    /// A point and its polygon, with probability proportional to weight times area.
-    fn sample(&self, rng: &mut Rng) -> (DVec3, usize) {
-        let t = rng.unit() * self.total();
+    /// A point and its polygon, with probability proportional to weight times area, from one
+    /// uniform pair: `u` picks the triangle and, rescaled within the triangle's share, is its
+    /// first coordinate, so a stratified pair stays stratified over the whole set.
+    fn sample(&self, [u, v]: [f64; 2]) -> (DVec3, usize) {
+        let t = u * self.total();
         let i = self
             .cumulative
             .partition_point(|&c| c <= t)
             .min(self.tris.len() - 1);
+        let below = if i == 0 { 0.0 } else { self.cumulative[i - 1] };
+        let share = self.cumulative[i] - below;
+        let u = if share > 0.0 {
+            ((t - below) / share).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let tri = &self.tris[i];
-        (tri.point(rng.unit(), rng.unit()), tri.polygon as usize)
+        (tri.point(u, v), tri.polygon as usize)
     }
 }
 
@@ -163,9 +172,88 @@ fn parallel<T: Send>(jobs: usize, threads: usize, work: impl Fn(usize) -> T + Sy
     slots.into_iter().flatten().collect()
 }
 
+/// The uniform numbers of one path. The first [`STRATIFIED`] pairs it draws come from
+/// `pairs` (stratified across the paths of a set, see [`Strata`]), every later pair and every
+/// single number from the stream. Every pair and number is uniform on its own and independent of
+/// the others within a path, so the estimate stays unbiased whichever draws a path takes.
+struct Draws<'a> {
+    pairs: &'a [[f64; 2]],
+    used: usize,
+    rng: &'a mut Rng,
+}
+
+impl<'a> Draws<'a> {
+    fn new(pairs: &'a [[f64; 2]], rng: &'a mut Rng) -> Draws<'a> {
+        Draws {
+            pairs,
+            used: 0,
+            rng,
+        }
+    }
+
+    /// Purely random draws.
+    fn random(rng: &'a mut Rng) -> Draws<'a> {
+        Draws::new(&[], rng)
+    }
+
+    fn pair(&mut self) -> [f64; 2] {
+        match self.pairs.get(self.used) {
+            Some(&p) => {
+                self.used += 1;
+                p
+            }
+            None => [self.rng.unit(), self.rng.unit()],
+        }
+    }
+
+    fn unit(&mut self) -> f64 {
+        self.rng.unit()
+    }
+}
+
+/// Pairs a path draws from strata: the point on its patch, then at the first three vertices
+/// the point on an emitter and the bounce's direction.
+const STRATIFIED: usize = 7;
+
+/// Padded jittered strata for a set of `m` paths: for each of the [`STRATIFIED`] pairs its own
+/// random permutation of at least `m` cells of a grid on the unit square, path `i` taking cell
+/// `i` of it, jittered within. Each pair is uniform for every path (a uniformly random cell,
+/// uniform within it), so the mean stays unbiased; across the set the cells are taken without
+/// replacement, which is where the variance goes down.
+struct Strata {
+    /// `pairs[i * STRATIFIED + k]`: path `i`'s pair `k`.
+    pairs: Vec<[f64; 2]>,
+}
+
+impl Strata {
+    fn new(m: usize, rng: &mut Rng) -> Strata {
+        let sx = (m as f64).sqrt().ceil().max(1.0) as usize;
+        let sy = m.div_ceil(sx).max(1);
+        let mut pairs = vec![[0.0; 2]; m * STRATIFIED];
+        let mut cells: Vec<u32> = (0..(sx * sy) as u32).collect();
+        for k in 0..STRATIFIED {
+            // Fisher-Yates over all cells; the first m are taken.
+            for i in (1..cells.len()).rev() {
+                let j = (rng.next() % (i as u64 + 1)) as usize;
+                cells.swap(i, j);
+            }
+            for (i, &c) in cells[..m].iter().enumerate() {
+                let (cx, cy) = ((c as usize % sx) as f64, (c as usize / sx) as f64);
+                pairs[i * STRATIFIED + k] =
+                    [(cx + rng.unit()) / sx as f64, (cy + rng.unit()) / sy as f64];
+            }
+        }
+        Strata { pairs }
+    }
+
+    fn path(&self, i: usize) -> &[[f64; 2]] {
+        &self.pairs[i * STRATIFIED..(i + 1) * STRATIFIED]
+    }
+}
+
 /// A cosine-distributed direction about the unit normal `n`.
-fn cosine_direction(n: DVec3, rng: &mut Rng) -> DVec3 {
-    let (u, v) = (rng.unit(), rng.unit());
+fn cosine_direction(n: DVec3, d: &mut Draws) -> DVec3 {
+    let [u, v] = d.pair();
     let r = u.sqrt();
     let phi = 2.0 * PI * v;
     let (t, b) = n.any_orthonormal_pair();
@@ -192,12 +280,14 @@ impl<'a> Tracer<'a> {
 
     /// `integral B(y) cos / pi dw` over the hemisphere of `x` on polygon `p`, with the
     /// emission of the first hit left out (next-event estimation counts it), one sample.
-    fn direct(&self, x: DVec3, p: usize, rng: &mut Rng) -> Rgb {
+    fn direct(&self, x: DVec3, p: usize, d: &mut Draws) -> Rgb {
+        // Drawn first, whether used or not, so each vertex takes the same pairs.
+        let pair = d.pair();
         if self.emitters.tris.is_empty() {
             return [0.0; 3];
         }
         let n = self.scene.polygons[p].normal;
-        let (y, q) = self.emitters.sample(rng);
+        let (y, q) = self.emitters.sample(pair);
         if q == p {
             return [0.0; 3];
         }
@@ -227,7 +317,7 @@ impl<'a> Tracer<'a> {
     }
 
     /// One path's estimate of `B(x)` at `x` on polygon `p`.
-    fn radiosity(&self, x: DVec3, p: usize, rng: &mut Rng) -> Rgb {
+    fn radiosity(&self, x: DVec3, p: usize, d: &mut Draws) -> Rgb {
         let poly = &self.scene.polygons[p];
         let mut b = poly.emission;
         let mut through = poly.reflectance;
@@ -236,12 +326,12 @@ impl<'a> Tracer<'a> {
             if through.iter().all(|&t| t <= 0.0) {
                 break;
             }
-            let direct = self.direct(x, p, rng);
+            let direct = self.direct(x, p, d);
             for k in 0..3 {
                 b[k] += through[k] * direct[k];
             }
             let n = self.scene.polygons[p].normal;
-            let w = cosine_direction(n, rng);
+            let w = cosine_direction(n, d);
             let ray = Ray::new(x + n * self.eps, w);
             let Some((t, q)) = self.bvh.closest_except(&ray, 0.0, f64::INFINITY, p as u32) else {
                 break;
@@ -255,7 +345,7 @@ impl<'a> Tracer<'a> {
             }
             if bounce + 1 >= ROULETTE_FROM {
                 let keep = through.iter().cloned().fold(0.0, f64::max).min(0.95);
-                if rng.unit() >= keep {
+                if d.unit() >= keep {
                     break;
                 }
                 through = through.map(|t| t / keep);
@@ -288,8 +378,8 @@ pub fn object_means(scene: &Scene, s: &PathSettings) -> Vec<PathMean> {
         let mut rng = stream(s.seed, *o as u64, chunk);
         let mut acc = ([0.0; 3], 0.0, 0.0);
         for _ in 0..CHUNK.min(s.paths_per_object - chunk * CHUNK) {
-            let (x, p) = sampler.sample(&mut rng);
-            let b = tracer.radiosity(x, p, &mut rng);
+            let (x, p) = sampler.sample([rng.unit(), rng.unit()]);
+            let b = tracer.radiosity(x, p, &mut Draws::random(&mut rng));
             let total: f64 = b.iter().sum();
             for (a, v) in acc.0.iter_mut().zip(b) {
                 *a += v;
@@ -373,7 +463,8 @@ pub fn render(
                     if scene.polygons[q].normal.dot(dir) >= 0.0 {
                         continue;
                     }
-                    let b = tracer.radiosity(camera.eye + dir * h, q, &mut rng);
+                    let b =
+                        tracer.radiosity(camera.eye + dir * h, q, &mut Draws::random(&mut rng));
                     for (s, v) in sum.iter_mut().zip(b) {
                         *s += v;
                     }
@@ -486,19 +577,98 @@ pub fn compare_blocks(
     })
 }
 
+/// Independent sets a patch's paths are split into, each stratified on its own: the spread of
+/// their means is the noise estimate, honest under stratification where the paths' own spread
+/// would overstate it.
+pub const REPLICAS: usize = 8;
+
+/// How `paths` paths split into independent sets: `(sets, paths per set)`, at least two sets
+/// (a spread needs two), at most [`REPLICAS`]; `sets x per set` of them are traced.
+pub fn replicas(paths: u32) -> (usize, usize) {
+    let n = paths.max(2) as usize;
+    let sets = (n / 2).clamp(2, REPLICAS);
+    (sets, n / sets)
+}
+
+/// Paths of a patch's pilot set (which only decides how the rest are shared out, see
+/// [`allocate`]): a sixteenth of `paths`, none below 64.
+fn pilot_paths(paths: u32) -> usize {
+    if paths >= 64 {
+        paths as usize / 16
+    } else {
+        0
+    }
+}
+
+/// Paths per patch for the estimate: `paths` less the pilot's, on average, shared out to
+/// minimise the area-weighted mean square relative error (`sum a_j c_j^2 / n_j` at a fixed
+/// `sum n_j`, `c_j` a patch's relative spread per path: `n_j` proportional to
+/// `sqrt(a_j) c_j`), an eighth of the average to every patch first. `c_j` comes from a pilot
+/// set per patch traced by `pilot(job, paths)` (sums and squares per channel) and thrown away,
+/// so the shares depend on no path the estimate uses and the estimate stays unbiased. Below 64
+/// paths no pilot: the same for every patch.
+fn allocate(
+    paths: u32,
+    jobs: usize,
+    threads: usize,
+    area: &(impl Fn(usize) -> f64 + Sync),
+    pilot: impl Fn(usize, usize) -> ([f64; 3], [f64; 3]) + Sync,
+) -> Vec<u32> {
+    let n = pilot_paths(paths);
+    if n == 0 {
+        return vec![paths; jobs];
+    }
+    let per_path = parallel(jobs, threads, |job| {
+        let (sum, sq) = pilot(job, n);
+        let nf = n as f64;
+        let mean = sum.map(|v| v / nf);
+        let sd: [f64; 3] = std::array::from_fn(|k| {
+            ((sq[k] / nf - mean[k] * mean[k]).max(0.0) * nf / (nf - 1.0)).sqrt()
+        });
+        (mean, sd)
+    });
+    let total_area: f64 = (0..jobs).map(area).sum();
+    let weighted: f64 = (0..jobs)
+        .map(|j| area(j) * per_path[j].0.iter().sum::<f64>() / 3.0)
+        .sum();
+    let (floor, _) = super::floor_and_lit_threshold(total_area, weighted);
+    let w: Vec<f64> = per_path
+        .iter()
+        .enumerate()
+        .map(|(j, (mean, sd))| {
+            let c = (0..3).map(|k| sd[k] / mean[k].max(floor)).sum::<f64>() / 3.0;
+            area(j).max(0.0).sqrt() * c
+        })
+        .collect();
+    let main = (paths as usize - n) as f64;
+    let base = (main / 8.0).floor().max(2.0);
+    let rest = (main - base) * jobs as f64;
+    let sum_w: f64 = w.iter().sum();
+    w.iter()
+        .map(|&wj| {
+            let share = if sum_w > 0.0 { wj / sum_w } else { 1.0 / jobs as f64 };
+            (base + (rest * share).floor()).min(f64::from(u32::MAX)) as u32
+        })
+        .collect()
+}
+
 /// A reference computed by path tracing: every patch of `s.level` valued by the mean of
-/// `s.paths` paths from points uniform over its area. Each estimate is unbiased: the only
-/// error is Monte Carlo noise, and the own error estimate ([`ErrorParts::visibility`], with
-/// no quadrature part) is the area-weighted RMS of the per-patch standard errors, relative as
-/// [`super::compare`] measures.
+/// `s.paths` paths from points uniform over its area, in [`replicas`] independent sets, each
+/// set's first pairs of uniform numbers stratified across its paths ([`Strata`]). Each
+/// estimate is unbiased: the only error is Monte Carlo noise, and the own error estimate
+/// ([`ErrorParts::visibility`], with no quadrature part) is the area-weighted RMS of the
+/// per-patch standard errors (from the sets' spread), relative as [`super::compare`] measures.
 pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> Reference {
     let t0 = std::time::Instant::now();
     let tracer = Tracer::new(scene);
     let per_polygon = 1usize << (2 * s.level);
     let jobs = scene.polygons.len() * per_polygon;
-    let n = u64::from(s.paths.max(2));
-    // Per patch: mean per channel and standard error of the mean per channel.
-    let results = parallel(jobs, threads, |job| {
+    let area = |j: usize| {
+        NodeId::from_position(s.level, (j % per_polygon) as u32)
+            .area(&scene.polygons[j / per_polygon])
+    };
+    // Per patch: the sums of B and of B^2 per channel over one stratified set of `m` paths.
+    let trace_set = |job: usize, m: usize, key: u64| {
         let (p, pos) = (job / per_polygon, (job % per_polygon) as u32);
         let c = NodeId::from_position(s.level, pos).corners(&scene.polygons[p]);
         let halves = [[0, 1, 2], [0, 2, 3]].map(|[i, j, k]| Tri {
@@ -508,38 +678,49 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
             polygon: p as u32,
         });
         let [t1, t2] = halves.map(|t| 0.5 * t.e1.cross(t.e2).length());
-        let mut rng = stream(s.seed, p as u64, u64::from(pos) | 1 << 40);
+        let mut rng = stream(s.seed, p as u64, u64::from(pos) | 1 << 40 | key << 48);
+        let strata = Strata::new(m, &mut rng);
         let (mut sum, mut sq) = ([0.0f64; 3], [0.0f64; 3]);
-        for _ in 0..n {
-            let pick = rng.unit() * (t1 + t2);
-            let tri = if pick < t1 || t2 <= 0.0 {
-                &halves[0]
+        for i in 0..m {
+            let mut d = Draws::new(strata.path(i), &mut rng);
+            // The patch's point from its first pair, as `Sampler::sample` maps one.
+            let [u, v] = d.pair();
+            let pick = u * (t1 + t2);
+            let (tri, u) = if pick < t1 || t2 <= 0.0 {
+                (&halves[0], if t1 > 0.0 { pick / t1 } else { 0.0 })
             } else {
-                &halves[1]
+                (&halves[1], (pick - t1) / t2)
             };
-            let x = tri.point(rng.unit(), rng.unit());
-            let b = tracer.radiosity(x, p, &mut rng);
+            let b = tracer.radiosity(tri.point(u.clamp(0.0, 1.0), v), p, &mut d);
             for k in 0..3 {
                 sum[k] += b[k];
                 sq[k] += b[k] * b[k];
             }
         }
-        let nf = n as f64;
-        let mean = sum.map(|v| v / nf);
+        (sum, sq)
+    };
+    let paths = allocate(s.paths, jobs, threads, &area, |job, m| trace_set(job, m, 0));
+    // Per patch: mean per channel and standard error of the mean per channel, from
+    // independent sets (keys 1 and up) whose spread gives the mean's standard error.
+    let results = parallel(jobs, threads, |job| {
+        let (sets, m) = replicas(paths[job]);
+        let means: Vec<Rgb> = (1..=sets as u64)
+            .map(|r| trace_set(job, m, r).0.map(|v| v / m as f64))
+            .collect();
+        let rf = sets as f64;
+        let mean: Rgb = std::array::from_fn(|k| means.iter().map(|b| b[k]).sum::<f64>() / rf);
         let se: [f64; 3] = std::array::from_fn(|k| {
-            let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0) * nf / (nf - 1.0);
-            (var / nf).sqrt()
+            let var = means.iter().map(|b| (b[k] - mean[k]).powi(2)).sum::<f64>() / (rf - 1.0);
+            (var / rf).sqrt()
         });
-        (mean, se)
+        (mean, se, sets * m)
     });
+    let traced: usize = results.iter().map(|r| r.2).sum::<usize>() + pilot_paths(s.paths) * jobs;
+    let results: Vec<(Rgb, [f64; 3])> = results.into_iter().map(|(m, se, _)| (m, se)).collect();
     let trace_time_s = t0.elapsed().as_secs_f64();
 
     // The own error: per patch the channel-averaged relative standard error, floored as
     // `compare` floors; over all patches and the lit ones.
-    let area = |j: usize| {
-        NodeId::from_position(s.level, (j % per_polygon) as u32)
-            .area(&scene.polygons[j / per_polygon])
-    };
     let mean3 = |b: &Rgb| (b[0] + b[1] + b[2]) / 3.0;
     let total_area: f64 = (0..jobs).map(area).sum();
     let weighted: f64 = (0..jobs).map(|j| area(j) * mean3(&results[j].0)).sum();
@@ -579,7 +760,7 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
         settings: s.clone(),
         stats: ReferenceStats {
             patches: jobs,
-            rays_cast: n * jobs as u64,
+            rays_cast: traced as u64,
             form_factor_time_s: trace_time_s,
             threads,
             ..ReferenceStats::default()
@@ -591,6 +772,74 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
 mod tests {
     use super::*;
     use crate::scene::Polygon;
+
+    /// Every pair of every path lies in its own cell of the grid (no two paths share one) and
+    /// inside the unit square; the pairs of one path come from independent permutations (the
+    /// slots' cells differ from each other for most paths).
+    #[test]
+    fn strata_take_each_cell_once_per_pair() {
+        for m in [1usize, 7, 50, 64, 2048] {
+            let mut rng = stream(3, 1, m as u64);
+            let strata = Strata::new(m, &mut rng);
+            let sx = (m as f64).sqrt().ceil() as usize;
+            let sy = m.div_ceil(sx);
+            let mut same_cell_as_slot0 = 0;
+            for k in 0..STRATIFIED {
+                let mut seen = vec![false; sx * sy];
+                for i in 0..m {
+                    let [u, v] = strata.path(i)[k];
+                    assert!((0.0..1.0).contains(&u) && (0.0..1.0).contains(&v), "{u} {v}");
+                    let cell = (v * sy as f64) as usize * sx + (u * sx as f64) as usize;
+                    assert!(!seen[cell], "m {m}, pair {k}: cell {cell} twice");
+                    seen[cell] = true;
+                    let [u0, v0] = strata.path(i)[0];
+                    let cell0 = (v0 * sy as f64) as usize * sx + (u0 * sx as f64) as usize;
+                    same_cell_as_slot0 += usize::from(k > 0 && cell == cell0);
+                }
+            }
+            if m >= 50 {
+                // Independent permutations agree on a path's cell about once per slot.
+                assert!(same_cell_as_slot0 < 3 * STRATIFIED, "m {m}: {same_cell_as_slot0}");
+            }
+        }
+    }
+
+    /// A pair's first number picks the triangle by area and is reused, rescaled, inside it:
+    /// a grid of pairs lands on each triangle in proportion to its area, uniformly within.
+    #[test]
+    fn sampler_maps_a_pair_onto_the_triangles_by_area() {
+        // Two triangles of areas 1 and 3 (a quad of 4 x 1 cut unevenly as two polygons).
+        let tri = |a: [f64; 3], b: [f64; 3], c: [f64; 3]| {
+            Polygon::new(&[a, b, c].map(DVec3::from), [0.5; 3], [1.0; 3], 0)
+        };
+        let scene = Scene::from_polygons(
+            "two",
+            vec![
+                tri([0., 0., 0.], [2., 0., 0.], [0., 1., 0.]),
+                tri([2., 0., 0.], [8., 0., 0.], [2., 1., 0.]),
+            ],
+            vec!["two".into()],
+        );
+        let sampler = Sampler::new(&scene, |_| 1.0);
+        assert!((sampler.total() - 4.0).abs() < 1e-12);
+        let n = 200;
+        let mut on = [0usize; 2];
+        for i in 0..n {
+            for j in 0..n {
+                let pair = [(i as f64 + 0.5) / n as f64, (j as f64 + 0.5) / n as f64];
+                let (x, p) = sampler.sample(pair);
+                on[p] += 1;
+                assert!(x.z == 0.0 && x.y >= 0.0 && x.y <= 1.0, "{x}");
+                let inside = if p == 0 {
+                    x.x >= 0.0 && x.x / 2.0 + x.y <= 1.0 + 1e-12
+                } else {
+                    x.x >= 2.0 && (x.x - 2.0) / 6.0 + x.y <= 1.0 + 1e-12
+                };
+                assert!(inside, "{x} not on triangle {p}");
+            }
+        }
+        assert_eq!(on, [n * n / 4, 3 * n * n / 4]);
+    }
 
     fn settings(paths: u64) -> PathSettings {
         PathSettings {
