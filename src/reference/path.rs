@@ -463,8 +463,7 @@ pub fn render(
                     if scene.polygons[q].normal.dot(dir) >= 0.0 {
                         continue;
                     }
-                    let b =
-                        tracer.radiosity(camera.eye + dir * h, q, &mut Draws::random(&mut rng));
+                    let b = tracer.radiosity(camera.eye + dir * h, q, &mut Draws::random(&mut rng));
                     for (s, v) in sum.iter_mut().zip(b) {
                         *s += v;
                     }
@@ -646,7 +645,11 @@ fn allocate(
     let sum_w: f64 = w.iter().sum();
     w.iter()
         .map(|&wj| {
-            let share = if sum_w > 0.0 { wj / sum_w } else { 1.0 / jobs as f64 };
+            let share = if sum_w > 0.0 {
+                wj / sum_w
+            } else {
+                1.0 / jobs as f64
+            };
             (base + (rest * share).floor()).min(f64::from(u32::MAX)) as u32
         })
         .collect()
@@ -788,7 +791,10 @@ mod tests {
                 let mut seen = vec![false; sx * sy];
                 for i in 0..m {
                     let [u, v] = strata.path(i)[k];
-                    assert!((0.0..1.0).contains(&u) && (0.0..1.0).contains(&v), "{u} {v}");
+                    assert!(
+                        (0.0..1.0).contains(&u) && (0.0..1.0).contains(&v),
+                        "{u} {v}"
+                    );
                     let cell = (v * sy as f64) as usize * sx + (u * sx as f64) as usize;
                     assert!(!seen[cell], "m {m}, pair {k}: cell {cell} twice");
                     seen[cell] = true;
@@ -799,7 +805,10 @@ mod tests {
             }
             if m >= 50 {
                 // Independent permutations agree on a path's cell about once per slot.
-                assert!(same_cell_as_slot0 < 3 * STRATIFIED, "m {m}: {same_cell_as_slot0}");
+                assert!(
+                    same_cell_as_slot0 < 3 * STRATIFIED,
+                    "m {m}: {same_cell_as_slot0}"
+                );
             }
         }
     }
