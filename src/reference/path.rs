@@ -813,6 +813,29 @@ mod tests {
         }
     }
 
+    /// The shares follow `sqrt(area) x relative spread` after an eighth of the average to every
+    /// patch, use the paths the pilot leaves (to within one a patch, from rounding down), and
+    /// fall back to the same for every patch below 64 paths.
+    #[test]
+    fn paths_are_shared_out_by_area_and_spread() {
+        // Four patches, all of mean 1 per channel: areas 1, 1, 4, 1 and per-path spreads 0, 1,
+        // 1, 2, so weights 0, 1, 2, 2.
+        let areas = [1.0, 1.0, 4.0, 1.0];
+        let sds = [0.0, 1.0, 1.0, 2.0];
+        let pilot = |job: usize, n: usize| {
+            let nf = n as f64;
+            // Sums that give mean 1 and sample standard deviation sds[job].
+            let sq = nf * (1.0 + sds[job] * sds[job] * (nf - 1.0) / nf);
+            ([nf; 3], [sq; 3])
+        };
+        let shares = allocate(1600, 4, 2, &|j| areas[j], pilot);
+        // Pilot 100, 1,500 a patch left: 187 to each, 4 x 1,313 = 5,252 shared 0 : 1 : 2 : 2.
+        assert_eq!(shares, vec![187, 187 + 1050, 187 + 2100, 187 + 2100]);
+        let total: u32 = shares.iter().sum();
+        assert!(total <= 4 * 1500 && total + 4 > 4 * 1500, "{total}");
+        assert_eq!(allocate(63, 4, 2, &|j| areas[j], pilot), vec![63; 4]);
+    }
+
     /// A pair's first number picks the triangle by area and is reused, rescaled, inside it:
     /// a grid of pairs lands on each triangle in proportion to its area, uniformly within.
     #[test]
