@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # The Cornell box three ways, 256 x 256 each, into docs/: our default solve
 # (cornell-ours.png), the CPU reference through the same renderer (cornell-reference.png: the
-# default, path-traced at level 4 with 16,384 paths per patch, noise about 1.5 % RMS over the
+# default, path-traced at level 4 with 16,384 paths per patch, noise about 1.0 % RMS over the
 # lit patches) and the false-colour relative difference between them
 # (cornell-difference.png: red where ours is brighter, blue where darker, full colour at 20 %,
 # grey where the reference is dark and the measure does not count; the bar below runs from
 # -20 % to +20 %). Prints the RMS relative difference over the lit patches, the figure the
 # README quotes (with the reference's noise taken out), and every object's mean against the
-# reference and against a path tracer's object means. The reference is computed once (about a
-# minute on two cores) and cached in $CACHE (default target/reference-cache).
+# reference and against a path tracer's object means. The reference is computed once (about
+# half a minute on two idle cores) and cached in $CACHE (default target/reference-cache).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE=${CACHE:-target/reference-cache}

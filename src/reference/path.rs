@@ -10,7 +10,8 @@
 //! next-event sample already counts), with Russian roulette on the path's reflectance. Faces
 //! are one-sided as everywhere in miprad: a path that hits a polygon's back ends there (its
 //! back is black), and an emitter lights only its front. The estimate is unbiased; its
-//! standard error comes from the samples' own spread.
+//! standard error comes from the samples' own spread (for the per-patch reference,
+//! [`patch_reference`], from the spread of independent stratified sets).
 //!
 //! It shares with the rest of the crate only scene loading and the reference's BVH.
 
@@ -655,9 +656,10 @@ fn allocate(
         .collect()
 }
 
-/// A reference computed by path tracing: every patch of `s.level` valued by the mean of
-/// `s.paths` paths from points uniform over its area, in [`replicas`] independent sets, each
-/// set's first pairs of uniform numbers stratified across its paths ([`Strata`]). Each
+/// A reference computed by path tracing: every patch of `s.level` valued by the mean of paths
+/// from points uniform over its area, `s.paths` a patch on average, shared out by a pilot's
+/// spread ([`allocate`]), in [`replicas`] independent sets, each set's first pairs of uniform
+/// numbers stratified across its paths ([`Strata`]). Each
 /// estimate is unbiased: the only error is Monte Carlo noise, and the own error estimate
 /// ([`ErrorParts::visibility`], with no quadrature part) is the area-weighted RMS of the
 /// per-patch standard errors (from the sets' spread), relative as [`super::compare`] measures.
