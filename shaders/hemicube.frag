@@ -6,6 +6,7 @@
 
 layout(constant_id = 0) const uint ACOS_MODE = 0; // 0 exact (atan2), 1 the paper's table
 layout(constant_id = 1) const int UNIT_BASE = 0;  // the first unit record's texel
+layout(constant_id = 2) const float NEAR_RECEIVER = 0.0; // SolveSettings::near_receiver
 
 layout(push_constant) uniform Push {
     mat4 view_proj;
@@ -70,6 +71,20 @@ void main() {
         x >>= (level - depth);
         y >>= (level - depth);
         level = depth;
+    }
+    // Near receivers finer: no node larger than NEAR_RECEIVER times its distance to the
+    // shooter's centre (a finer node of the same piece, holding this pixel's parameter), down
+    // to the polygon's depth; 0 keeps the mip selection's node.
+    if (NEAR_RECEIVER > 0.0 && level < depth) {
+        vec2 extent = vec2(length(c1 - c0), length(c3 - c0)) / stretch;
+        float need = ceil(log2(max(extent.x, extent.y) / (NEAR_RECEIVER * length(centre_s - in_pos))));
+        if (need > float(level)) {
+            uint finer = uint(min(need, float(depth))); // need may be +inf at distance 0
+            float n_side = float(1u << finer);
+            x = uint(clamp(floor(piece_uv.x * n_side), 0.0, n_side - 1.0));
+            y = uint(clamp(floor(piece_uv.y * n_side), 0.0, n_side - 1.0));
+            level = finer;
+        }
     }
     // The node's centre in the piece, then in the unit's parameter square.
     vec2 node_uv = (vec2(float(x), float(y)) + 0.5) / float(1u << level);

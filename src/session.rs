@@ -69,6 +69,7 @@ impl<'s> Session<'s> {
                 .map(|p| hierarchy.depth(p))
                 .collect(),
             lod_bias: settings.lod_bias,
+            near_receiver: settings.near_receiver,
             acos_table: table.is_some(),
             acos_entries: table
                 .as_ref()

@@ -33,7 +33,7 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 4;
+pub const VERSION: u32 = 5;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
@@ -390,6 +390,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.flag(s.closure);
     o.flag(s.power_centroid);
     o.u8(s.refine_links);
+    o.f32(s.near_receiver);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -455,6 +456,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         closure: r.flag("closure")?,
         power_centroid: r.flag("power centroid")?,
         refine_links: r.u8()?,
+        near_receiver: r.f32()?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;

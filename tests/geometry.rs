@@ -17,6 +17,7 @@ use miprad::radiosity::decode::Variant;
 use miprad::radiosity::formfactor::{closed_form, point_to_polygon};
 use miprad::radiosity::hemicube::Hemicube;
 use miprad::radiosity::hierarchy::Hierarchy;
+use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::SolveSettings;
 use miprad::scene::Scene;
 use miprad::vk::Gpu;
@@ -101,10 +102,14 @@ fn thin_strips_along_a_contact_edge() {
         }
         let scene = miprad::session::mesh(&whole, &s);
         assert!(scene.polygons.len() > 2, "the strip is cut");
-        // The paper's method (no closure) is the leaf midpoint rule on the GPU; closure (the
-        // default) also delivers what the pixels saw where the links fall short.
+        // The paper's method (no closure, links where the mip selection puts them) is the leaf
+        // midpoint rule on the GPU; closure (the default) also delivers what the pixels saw
+        // where the links fall short. (Near receivers finer without closure: -1.4 % against the
+        // midpoint rule on the thin emitter, nodes finer than its pixels that no pixel centre
+        // hits.)
         let mut paper = s.clone();
         paper.closure = false;
+        paper.near_receiver = 0.0;
         let b = receiver_b(&gpu, &scene, &paper);
         let closed = receiver_b(&gpu, &scene, &s);
         let mut sp = paper.clone();
@@ -371,6 +376,83 @@ fn mip_levels_follow_the_pixel_footprint_on_slivers() {
     assert!(
         checked > 1000 && slivers > 100,
         "{checked} pixels, {slivers} on slivers"
+    );
+    assert_clean(&gpu);
+}
+
+// Near receivers finer (`SolveSettings::near_receiver`): a unit ceiling met at grazing angles
+// by a small shooter just below it (0.1 x 0.1, its centre 5 cm under the ceiling), as a Cornell
+// box's wall node meets its ceiling. Expected: every ceiling pixel names a node no larger than
+// K times its distance to the shooter's centre, or one at the ceiling's deepest level. The
+// shader asks it of the pixel's point, and a node holding that point has its centre within
+// half a diagonal of it, so side <= K d_centre / (1 - K / sqrt 2) is the bound here (exact
+// arithmetic; 1e-4 covers f32). With the rule off the mip selection links coarser nodes there
+// (the pixels' footprint is long at grazing angles): counted, so the test shows the rule at work.
+#[test]
+fn near_receivers_are_linked_no_coarser_than_a_fraction_of_their_distance() {
+    let gpu = gpu();
+    let shooter = quad(
+        [
+            [0., 0.45, 0.9],
+            [0., 0.55, 0.9],
+            [0., 0.55, 1.0],
+            [0., 0.45, 1.0],
+        ],
+        0.0,
+        1.0,
+        0,
+    );
+    let ceiling = quad(
+        [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+        0.5,
+        0.0,
+        1,
+    );
+    let scene = Scene::from_polygons(
+        "grazing ceiling",
+        vec![shooter, ceiling],
+        vec!["emitter".into(), "ceiling".into()],
+    );
+    let k = f64::from(SolveSettings::DEFAULT_NEAR_RECEIVER);
+    let mut coarse = [0usize; 2];
+    let mut seen = [0usize; 2];
+    for (i, on) in [false, true].into_iter().enumerate() {
+        let mut s = settings(&scene, Variant::Analytic);
+        s.hierarchy.patch_size = 0.03;
+        s.near_receiver = if on { k as f32 } else { 0.0 };
+        let h = Hierarchy::new(&scene, &s.hierarchy).unwrap();
+        let depth = h.depth(1);
+        assert!(depth >= 5, "ceiling depth {depth}");
+        let mut session = miprad::session::Session::new(&gpu, &scene, &s).unwrap();
+        let shot = root_shot(&scene, 0, 64);
+        let rb = session.solver.hemicube_mut().render(&shot).unwrap();
+        let poly = &scene.polygons[1];
+        for p in rb.pixels.iter().filter(|p| p[0] as usize == 2) {
+            seen[i] += 1;
+            let node = NodeId::from_position(p[2] as u8, p[1] as u32);
+            // The ceiling is a unit square: a node's side is 2^-level.
+            let side = 1.0 / f64::from(1u32 << node.level);
+            let d = (node.centre(poly) - shot.centre).length();
+            let bound = k * d / (1.0 - k / 2f64.sqrt());
+            if node.level < depth && side > bound * (1.0 + 1e-4) {
+                coarse[i] += 1;
+            }
+        }
+    }
+    eprintln!(
+        "| near receivers, a grazing ceiling over a 0.1 shooter 5 cm below it, K = {k} | no node above the bound | rule off: {} of {} pixels above it; on: {} of {} | 0 | |",
+        coarse[0], seen[0], coarse[1], seen[1]
+    );
+    assert!(seen[0] > 1000 && seen[1] > 1000, "{seen:?} ceiling pixels");
+    assert_eq!(
+        coarse[1], 0,
+        "{} of {} pixels coarser than the bound",
+        coarse[1], seen[1]
+    );
+    assert!(
+        coarse[0] > 100,
+        "the rule off: only {} pixels coarser",
+        coarse[0]
     );
     assert_clean(&gpu);
 }

@@ -44,8 +44,9 @@ pub struct Config {
     pub min_res: u32,
     pub lod_bias: f32,
     pub acos: AcosMode,
-    /// The paper's shooters: no near shooters, shots from node centres with the node's mean
-    /// (`--near-shooter 0 --centre-shots`); false keeps the solver's error control.
+    /// The paper's shooters and links: no near shooters, shots from node centres with the
+    /// node's mean, links where the mip selection puts them (`--near-shooter 0 --centre-shots
+    /// --near-receiver 0`); false keeps the solver's error control.
     pub paper_shooters: bool,
     /// Links refined where their factor varies, at most this many levels (`--refine-links`;
     /// 0: off, the solver's default).
@@ -137,6 +138,7 @@ impl Config {
         if self.paper_shooters {
             s.hierarchy.near_fraction = 0.0;
             s.power_centroid = false;
+            s.near_receiver = 0.0;
         }
         s
     }

@@ -87,6 +87,10 @@ pub(crate) struct SolveArgs {
         "Mip LOD bias: positive links coarser nodes (0.5 makes nearest-mip a floor: texels of 1-2 pixels) [default: {}]",
         SolveSettings::DEFAULT_LOD_BIAS))]
     pub lod_bias: Option<f32>,
+    #[arg(long, value_name = "K", help = format!(
+        "Near receivers finer: a hemicube pixel links a node no larger than K times its distance to the shooter, finer than the mip selection where that is coarser (0: off, the paper's links) [default: {}]",
+        SolveSettings::DEFAULT_NEAR_RECEIVER))]
+    pub near_receiver: Option<f32>,
     #[arg(long, help = format!(
         "Deepest quadtree level of any polygon (at most 12) [default: {}]",
         HierarchySettings::DEFAULT_MAX_LEVEL))]
@@ -204,6 +208,9 @@ impl SolveArgs {
         s.min_res = self.hemicube_min.unwrap_or(s.min_res.min(s.max_res));
         if let Some(b) = self.lod_bias {
             s.lod_bias = b;
+        }
+        if let Some(k) = self.near_receiver {
+            s.near_receiver = k;
         }
         if let Some(a) = self.acos {
             s.acos = match a {

@@ -19,11 +19,12 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 20] = [
+pub(crate) const SHAPING: [&str; 21] = [
     "ff",
     "hemicube",
     "hemicube_min",
     "lod_bias",
+    "near_receiver",
     "max_level",
     "patch_size",
     "shooter_size",

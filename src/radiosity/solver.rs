@@ -22,6 +22,13 @@ pub struct SolveSettings {
     pub max_res: u32,
     pub min_res: u32,
     pub lod_bias: f32,
+    /// Near receivers finer: a hemicube pixel links a node no larger than this times its
+    /// distance to the shooter's centre, finer than the mip selection where that is coarser
+    /// (down to the polygon's deepest level); 0 keeps the paper's links. Close to a shooter
+    /// the form factor varies across a coarse node far more than the value at its centre
+    /// shows (a ceiling's row along a wall it meets, seen at grazing angles, where the
+    /// pixels' footprint, and with it the mip level, is large).
+    pub near_receiver: f32,
     pub acos: AcosMode,
     /// Stop after this many shots.
     pub shots: Option<usize>,
@@ -120,6 +127,7 @@ impl SolveSettings {
             max_res: Self::DEFAULT_MAX_RES,
             min_res: Self::DEFAULT_MIN_RES,
             lod_bias: Self::DEFAULT_LOD_BIAS,
+            near_receiver: Self::DEFAULT_NEAR_RECEIVER,
             acos: AcosMode::Exact,
             shots: None,
             until: None,
@@ -139,6 +147,11 @@ impl SolveSettings {
     pub const DEFAULT_MIN_RES: u32 = 64;
     /// Default mip LOD bias (see [`SolveSettings::for_scene`]).
     pub const DEFAULT_LOD_BIAS: f32 = 0.5;
+    /// Default near-receiver fraction ([`SolveSettings::near_receiver`]): a node at most a
+    /// quarter of its distance to the shooter. Measured on the Cornell box against the
+    /// path-traced reference, converged: lit RMS 2.08 % without, 1.79 % at 0.25, 1.76 % at
+    /// 0.125, 2.06 % at 1, in the same time.
+    pub const DEFAULT_NEAR_RECEIVER: f32 = 0.25;
     /// With no stop given: stop when the estimated error is this fraction of the total power.
     /// The estimate bounds what the solve still has to move, not where: what is left unshot
     /// sits in the nodes not yet shot, and their near receivers (a block's foot on the floor)
@@ -174,6 +187,12 @@ impl SolveSettings {
             return Err(Error::setting(
                 Setting::LodBias,
                 format!("{} must be finite and within +-16", self.lod_bias),
+            ));
+        }
+        if !(self.near_receiver.is_finite() && (0.0..=16.0).contains(&self.near_receiver)) {
+            return Err(Error::setting(
+                Setting::NearReceiver,
+                format!("{} must be in [0, 16] (0: off)", self.near_receiver),
             ));
         }
         if let Some(u) = self.until {

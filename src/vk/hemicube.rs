@@ -68,6 +68,8 @@ pub struct HemicubeDesc {
     pub depths: Vec<u8>,
     /// Sampler LOD bias: positive picks coarser nodes.
     pub lod_bias: f32,
+    /// Near receivers finer ([`crate::radiosity::solver::SolveSettings::near_receiver`]).
+    pub near_receiver: f32,
     /// Use the paper's acos table in the shader.
     pub acos_table: bool,
     /// The table's scale (radians per unit) and 16-bit entries, when `acos_table`.
@@ -288,7 +290,11 @@ impl VkHemicube {
                     } else {
                         FRAG_SPV
                     }),
-                    frag_constants: &[u32::from(desc.acos_table), unit_base],
+                    frag_constants: &[
+                        u32::from(desc.acos_table),
+                        unit_base,
+                        desc.near_receiver.to_bits(),
+                    ],
                     push_size: std::mem::size_of::<Push>() as u32,
                     // The hemicube sees both sides: a back face occludes (the shader writes
                     // it 0).
