@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.

@@ -75,11 +75,12 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 28] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 29] = [
     "ff",
     "hemicube",
     "hemicube_min",
     "lod_bias",
+    "near_receiver",
     "max_level",
     "patch_size",
     "shooter_size",
