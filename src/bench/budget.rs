@@ -14,8 +14,10 @@
 //!
 //! The knobs: the shooter size (`--shooter-size`, how finely an area light or a bright wall is
 //! shot), the receiver patch size (`--patch-size`, the leaves), the hemicube resolution
-//! (`--hemicube` with `--hemicube-min` at a quarter of it, as the defaults are) and the LOD
-//! bias (`--lod-bias`, the level at which receivers are linked: lower is finer).
+//! (`--hemicube` with `--hemicube-min` at a quarter of it, as the defaults are), the smallest
+//! resolution alone (`--hemicube-min`, the weak shots' R), the LOD bias (`--lod-bias`, the
+//! level at which receivers are linked: lower is finer) and the near-receiver fraction
+//! (`--near-receiver`, how fine receivers close to a shooter are linked: lower is finer).
 
 use super::sweep::measure;
 use crate::error::{Error, Result, Setting};
@@ -91,7 +93,7 @@ fn halve(v: f64, steps: i32) -> f64 {
     v * 0.5f64.powi(steps)
 }
 
-fn knobs() -> [Knob; 4] {
+fn knobs() -> [Knob; 6] {
     [
         Knob {
             name: "--shooter-size",
@@ -115,10 +117,22 @@ fn knobs() -> [Knob; 4] {
             step: |v, steps| v * 2f64.powi(steps),
         },
         Knob {
+            name: "--hemicube-min",
+            get: |s| f64::from(s.min_res),
+            set: |s, v| s.min_res = (v as u32 & !1).clamp(8, s.max_res),
+            step: |v, steps| v * 2f64.powi(steps),
+        },
+        Knob {
             name: "--lod-bias",
             get: |s| f64::from(s.lod_bias),
             set: |s, v| s.lod_bias = v as f32,
             step: |v, steps| v - 0.5 * f64::from(steps),
+        },
+        Knob {
+            name: "--near-receiver",
+            get: |s| f64::from(s.near_receiver),
+            set: |s, v| s.near_receiver = v as f32,
+            step: halve,
         },
     ]
 }

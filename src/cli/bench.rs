@@ -51,8 +51,9 @@ pub(crate) struct BenchArgs {
         miprad::radiosity::hierarchy::HierarchySettings::DEFAULT_MAX_ASPECT))]
     pub max_aspect: Option<f64>,
     /// The error budget instead of the sweep: the default settings, then each of
-    /// --shooter-size, --patch-size, --hemicube and --lod-bias alone one step coarser and two
-    /// finer, each to --until; prints the table with the observed orders and writes budget.md.
+    /// --shooter-size, --patch-size, --hemicube, --hemicube-min, --lod-bias and --near-receiver
+    /// alone one step coarser and two finer, each to --until; prints the table with the
+    /// observed orders and writes budget.md.
     #[arg(long)]
     pub budget: bool,
     /// With --budget: each row the mean of K solves, the LOD bias moved by 0.01 x -1, +1, -2,
