@@ -19,6 +19,7 @@ fn help_documents_the_commands() {
         "--ff",
         "--hemicube",
         "--lod-bias",
+        "--near-receiver",
         "--max-level",
         "--acos",
         "--max-aspect",
@@ -36,7 +37,7 @@ fn help_documents_the_commands() {
 
 #[test]
 fn failures_are_one_error_line_and_exit_one() {
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 8] = [
         (
             &["solve", "/nonexistent/scene.obj"],
             "/nonexistent/scene.obj",
@@ -52,6 +53,10 @@ fn failures_are_one_error_line_and_exit_one() {
         (&["solve", &cornell(), "--relax", "--overshoot"], "--accel"),
         (&["solve", &cornell(), "--hemicube", "7"], "--hemicube"),
         (&["solve", &cornell(), "--max-level", "13"], "--max-level"),
+        (
+            &["solve", &cornell(), "--near-receiver", "nan"],
+            "--near-receiver",
+        ),
         (
             &["solve", &cornell(), "--device", "no-such-gpu"],
             "no-such-gpu",
