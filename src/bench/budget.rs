@@ -1,7 +1,7 @@
 //! The error budget behind `miprad bench --budget`: where a solve's error lives. The default
 //! settings are solved once, then each discretisation knob is moved alone, finer (and one step
 //! coarser, to see the trend), the others at their defaults, every solve to the same stop; each
-//! row records the error against the reference ([`solution_error`], [`lit_error`]), the time
+//! row records the error against the reference ([`super::error::solution_error`], [`super::error::lit_error`]), the time
 //! and the shots. For each knob the observed order between successive halvings is
 //! `log2(e(h) / e(h / 2))`: about 1 or 2 while that source dominates, about 0 once another
 //! source (or the reference's own error) is the floor.
@@ -58,7 +58,7 @@ pub const REPEAT_NUDGE: f32 = 0.01;
 /// The most solves a row may average (`--repeats`).
 pub const MAX_REPEATS: usize = 9;
 
-/// `repeats` is 1 to [`MAX_REPEATS`].
+/// `repeats` is 1 to `MAX_REPEATS`.
 pub fn check_repeats(repeats: usize) -> Result<()> {
     if (1..=MAX_REPEATS).contains(&repeats) {
         return Ok(());
@@ -139,7 +139,7 @@ fn knobs() -> [Knob; 6] {
 
 /// Solves `base` and each knob moved `steps` (e.g. `[-1, 1, 2]`) halvings from its default, to
 /// unshot `until` of the emitted power or `max_shots`, and measures each against `reference`;
-/// `repeats` solves a row (the module doc), 1 to [`MAX_REPEATS`]. `progress(done, total)`
+/// `repeats` solves a row (the module doc), 1 to `MAX_REPEATS`. `progress(done, total)`
 /// after each solve.
 #[allow(clippy::too_many_arguments)]
 pub fn budget(

@@ -39,7 +39,7 @@
 //! - `tables`: the Pareto fronts ([`pareto_front`]) and the text outputs: [`csv`], the Markdown
 //!   tables ([`pareto_table`], [`comparisons`], [`markdown`]).
 //! - `plot`: `error_vs_time.svg` ([`svg`]).
-//! - `budget`: the error budget, each discretisation knob refined alone ([`budget`],
+//! - `budget`: the error budget, each discretisation knob refined alone ([`budget()`],
 //!   [`budget_table`]).
 
 mod budget;

@@ -218,7 +218,7 @@ impl BenchSettings {
     /// 1.5, 2.5; quick: 0.5, 1.5) with exact angles, plus hybrid-clamp with the acos table at
     /// R = 128 and every bias (the table at one resolution only, to bound the sweep), plus
     /// hybrid-clamp at the default bias and every resolution with the paper's shooters, and
-    /// with links refined; the full sweep also the defaults at [`FINE_RES`].
+    /// with links refined; the full sweep also the defaults at `FINE_RES`.
     ///
     /// The biases: 0.5 is the solver's default (it turns nearest-mip rounding into a floor, so
     /// no node falls between pixel centres); 0 shows the nodes lost without it; +1 is one level

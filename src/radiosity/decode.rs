@@ -207,7 +207,7 @@ impl Decoder {
 
     /// Receive a link that is not partially occluded at finer nodes where its analytic factor
     /// varies across its node, at most `levels` levels below it, each with the value at its
-    /// own centre ([`Decoder::refine_links`]). 0 keeps the links where the mip selection put
+    /// own centre (`Decoder::refine_links`). 0 keeps the links where the mip selection put
     /// them.
     pub fn set_refine(&mut self, levels: u8) {
         self.refine = levels;

@@ -588,7 +588,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// The lowest resolution a stiff scene's floor falls to.
     pub const STIFF_FLOOR: u32 = 32;
 
-    /// The return fraction up to which [`Solver::resolution`] is the plain power rule: a
+    /// The return fraction up to which `Solver::resolution` is the plain power rule: a
     /// room that sends back half of what it is shot.
     pub const MU_OPEN: f64 = 0.5;
 

@@ -694,7 +694,7 @@ struct CacheFile {
     reference: Reference,
 }
 
-/// [`solve`], cached in `dir/reference-<key>.json` (see [`cache_key`]). A missing, unreadable,
+/// [`solve()`], cached in `dir/reference-<key>.json` (see [`cache_key`]). A missing, unreadable,
 /// corrupt or mismatching cache file is recomputed and rewritten, not an error; the write is
 /// atomic (a temporary file renamed over the target).
 pub fn solve_cached(scene: &Scene, s: &ReferenceSettings, dir: &Path) -> Result<Reference> {

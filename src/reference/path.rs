@@ -658,8 +658,8 @@ fn allocate(
 
 /// A reference computed by path tracing: every patch of `s.level` valued by the mean of paths
 /// from points uniform over its area, `s.paths` a patch on average, shared out by a pilot's
-/// spread ([`allocate`]), in [`replicas`] independent sets, each set's first pairs of uniform
-/// numbers stratified across its paths ([`Strata`]). Each
+/// spread (`allocate`), in [`replicas`] independent sets, each set's first pairs of uniform
+/// numbers stratified across its paths (`Strata`). Each
 /// estimate is unbiased: the only error is Monte Carlo noise, and the own error estimate
 /// ([`ErrorParts::visibility`], with no quadrature part) is the area-weighted RMS of the
 /// per-patch standard errors (from the sets' spread), relative as [`super::compare`] measures.
