@@ -68,6 +68,7 @@ impl Tri {
 }
 
 /// Area-proportional sampling over a set of triangles.
+#[derive(Default)]
 struct Sampler {
     tris: Vec<Tri>,
     /// Cumulative weights, the last one the total.
@@ -76,35 +77,39 @@ struct Sampler {
 
 impl Sampler {
     fn new(scene: &Scene, keep: impl Fn(usize) -> f64) -> Sampler {
-        let (mut tris, mut cumulative, mut total) = (Vec::new(), Vec::new(), 0.0);
+        let mut sampler = Sampler::default();
         for (p, poly) in scene.polygons.iter().enumerate() {
             let weight = keep(p);
-            if weight <= 0.0 {
-                continue;
-            }
-            let c = &poly.corners;
-            let parts: &[[usize; 3]] = if poly.sides == 4 {
-                &[[0, 1, 2], [0, 2, 3]]
-            } else {
-                &[[0, 1, 2]]
-            };
-            for &[i, j, k] in parts {
-                let (e1, e2) = (c[j] - c[i], c[k] - c[i]);
-                let area = 0.5 * e1.cross(e2).length();
-                if area <= 0.0 {
-                    continue;
-                }
-                total += weight * area;
-                tris.push(Tri {
-                    a: c[i],
-                    e1,
-                    e2,
-                    polygon: p as u32,
-                });
-                cumulative.push(total);
+            if weight > 0.0 {
+                sampler.add(&poly.corners, poly.sides == 4, p, weight);
             }
         }
-        Sampler { tris, cumulative }
+        sampler
+    }
+
+    /// The triangles of a polygon (or a node of one) with corners `c`, a quad's two halves
+    /// along its 0-2 diagonal, each weighted by `weight` times its area; degenerate ones left out.
+    fn add(&mut self, c: &[DVec3; 4], quad: bool, polygon: usize, weight: f64) {
+        let parts: &[[usize; 3]] = if quad {
+            &[[0, 1, 2], [0, 2, 3]]
+        } else {
+            &[[0, 1, 2]]
+        };
+        for &[i, j, k] in parts {
+            let (e1, e2) = (c[j] - c[i], c[k] - c[i]);
+            let area = 0.5 * e1.cross(e2).length();
+            if area <= 0.0 {
+                continue;
+            }
+            let total = self.total() + weight * area;
+            self.tris.push(Tri {
+                a: c[i],
+                e1,
+                e2,
+                polygon: polygon as u32,
+            });
+            self.cumulative.push(total);
+        }
     }
 
     fn total(&self) -> f64 {
@@ -675,28 +680,27 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
     // Per patch: the sums of B and of B^2 per channel over one stratified set of `m` paths.
     let trace_set = |job: usize, m: usize, key: u64| {
         let (p, pos) = (job / per_polygon, (job % per_polygon) as u32);
+        let mut patch = Sampler::default();
         let c = NodeId::from_position(s.level, pos).corners(&scene.polygons[p]);
-        let halves = [[0, 1, 2], [0, 2, 3]].map(|[i, j, k]| Tri {
-            a: c[i],
-            e1: c[j] - c[i],
-            e2: c[k] - c[i],
-            polygon: p as u32,
-        });
-        let [t1, t2] = halves.map(|t| 0.5 * t.e1.cross(t.e2).length());
+        patch.add(&c, true, p, 1.0);
+        if patch.tris.is_empty() {
+            // A patch of no area (none of a valid polygon's): its paths start at a corner.
+            patch.tris.push(Tri {
+                a: c[0],
+                e1: c[1] - c[0],
+                e2: c[2] - c[0],
+                polygon: p as u32,
+            });
+            patch.cumulative.push(0.0);
+        }
         let mut rng = stream(s.seed, p as u64, u64::from(pos) | 1 << 40 | key << 48);
         let strata = Strata::new(m, &mut rng);
         let (mut sum, mut sq) = ([0.0f64; 3], [0.0f64; 3]);
         for i in 0..m {
             let mut d = Draws::new(strata.path(i), &mut rng);
-            // The patch's point from its first pair, as `Sampler::sample` maps one.
-            let [u, v] = d.pair();
-            let pick = u * (t1 + t2);
-            let (tri, u) = if pick < t1 || t2 <= 0.0 {
-                (&halves[0], if t1 > 0.0 { pick / t1 } else { 0.0 })
-            } else {
-                (&halves[1], (pick - t1) / t2)
-            };
-            let b = tracer.radiosity(tri.point(u.clamp(0.0, 1.0), v), p, &mut d);
+            // The patch's point from its first pair.
+            let (x, _) = patch.sample(d.pair());
+            let b = tracer.radiosity(x, p, &mut d);
             for k in 0..3 {
                 sum[k] += b[k];
                 sq[k] += b[k] * b[k];
