@@ -33,7 +33,7 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 5;
+pub const VERSION: u32 = 6;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -51,7 +51,7 @@ pub const NODE_BYTES: usize = 6 * 8;
 /// Bytes per pending record (`dI` of one node of a dirty polygon).
 pub const PENDING_BYTES: usize = 3 * 8;
 /// Bytes per shot record.
-pub const SHOT_BYTES: usize = 4 + 1 + 4 + 8 + 3 * 8 + 8 + 8 + 6 * 8 + 8 + 3 * 3 * 8 + 8;
+pub const SHOT_BYTES: usize = 4 + 1 + 4 + 4 + 8 + 3 * 8 + 8 + 8 + 6 * 8 + 8 + 3 * 3 * 8 + 8;
 /// Bytes of the trailing checksum.
 pub const CHECKSUM_BYTES: usize = 8;
 
@@ -391,6 +391,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.flag(s.power_centroid);
     o.u8(s.refine_links);
     o.f32(s.near_receiver);
+    o.flag(s.whole_cuts);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -457,6 +458,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         power_centroid: r.flag("power centroid")?,
         refine_links: r.u8()?,
         near_receiver: r.f32()?,
+        whole_cuts: r.flag("whole cuts")?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;
@@ -616,6 +618,7 @@ impl Solution {
         for r in &s.history {
             o.u32(r.polygon as u32);
             o.u8(r.level);
+            o.u32(r.pieces);
             o.u32(r.res);
             o.u64(r.links as u64);
             o.rgb(r.power);
@@ -815,6 +818,12 @@ impl Solution {
                     "shot {index}: polygon {polygon} level {level}"
                 )));
             }
+            let pieces = r.u32()?;
+            if pieces == 0 || pieces as usize > polygons {
+                return Err(SolutionError::invalid(format!(
+                    "shot {index}: {pieces} pieces from polygon {polygon}"
+                )));
+            }
             let res = r.u32()?;
             let links = r.usize("link count")?;
             let power = r.rgb()?;
@@ -841,6 +850,7 @@ impl Solution {
                 index,
                 polygon,
                 level,
+                pieces,
                 res,
                 links,
                 power,

@@ -243,6 +243,9 @@ pub struct Hierarchy {
     magnitude: Vec<Rgb>,
     magnitude_stale: Vec<bool>,
     magnitude_scratch: Vec<Rgb>,
+    /// Shooter groups ([`Hierarchy::set_shooter_groups`]): per polygon its group, equal for
+    /// adjacent polygons only. `None`: each polygon by itself.
+    shooter_groups: Option<Vec<u32>>,
 }
 
 /// Weight of negative unshot power in the shooter choice (see `choose_shooter`).
@@ -376,6 +379,7 @@ impl Hierarchy {
             }
         }
         Ok(Hierarchy {
+            shooter_groups: None,
             near: NearIndex::new(scene, s.near_fraction),
             settings: s.clone(),
             depth,
@@ -727,6 +731,64 @@ impl Hierarchy {
         s
     }
 
+    /// Ranks polygons for the shooter choice in groups: `groups[p]` is polygon `p`'s group,
+    /// the same only for runs of adjacent polygons (the pieces of a cut polygon shot
+    /// together). [`Hierarchy::choose_shooter`] then picks the group with the most unshot
+    /// power and in it the polygon with the most. `None` ranks every polygon by itself.
+    pub fn set_shooter_groups(&mut self, groups: Option<Vec<u32>>) -> Result<()> {
+        if let Some(g) = &groups {
+            let n = self.polygon_count();
+            let adjacent = g.windows(2).all(|w| w[1] == w[0] || w[1] == w[0] + 1);
+            if g.len() != n || !adjacent || g.first().is_some_and(|&f| f != 0) {
+                return Err(Error::Mismatch(format!(
+                    "shooter groups: {} entries for {n} polygons, or not numbered in order",
+                    g.len()
+                )));
+            }
+        }
+        self.shooter_groups = groups;
+        Ok(())
+    }
+
+    /// The polygon `choose_shooter` starts from and the scene's unshot power magnitude: the
+    /// polygon (or, with groups, the group's polygon) with the highest priority.
+    fn rank_polygons(&self) -> (Option<(usize, f64)>, f64) {
+        let mut total = 0.0;
+        let mut best: Option<(usize, f64)> = None;
+        let Some(groups) = &self.shooter_groups else {
+            for (p, &u) in self.unshot_power.iter().enumerate() {
+                let s = sum3(u);
+                total += s.abs();
+                let score = priority(s);
+                if score > best.map_or(0.0, |b| b.1) {
+                    best = Some((p, score));
+                }
+            }
+            return (best, total);
+        };
+        let n = self.unshot_power.len();
+        let mut p = 0;
+        while p < n {
+            let (mut q, mut sum) = (p, 0.0);
+            let mut top = (p, f64::NEG_INFINITY);
+            while q < n && groups[q] == groups[p] {
+                let s = sum3(self.unshot_power[q]);
+                total += s.abs();
+                sum += s;
+                if priority(s) > top.1 {
+                    top = (q, priority(s));
+                }
+                q += 1;
+            }
+            let score = priority(sum);
+            if score > best.map_or(0.0, |b| b.1) {
+                best = Some((top.0, score));
+            }
+            p = q;
+        }
+        (best, total)
+    }
+
     /// Greedy shooter choice (docs/method.md, section 1.7): the polygon with the most unshot power,
     /// push-pulled if dirty, then down from its root into the child with the most unshot power
     /// while that child keeps at least `min_power_fraction` of the scene's unshot power and is at
@@ -737,16 +799,7 @@ impl Hierarchy {
         // a face that just overshot holds the largest negative residual, and shooting it at
         // once would cancel the overshoot exactly. Negative power is ranked at
         // NEGATIVE_PRIORITY of its magnitude, so positive arrivals cancel most of it first.
-        let mut total = 0.0;
-        let mut best: Option<(usize, f64)> = None;
-        for (p, &u) in self.unshot_power.iter().enumerate() {
-            let s = sum3(u);
-            total += s.abs();
-            let score = priority(s);
-            if score > best.map_or(0.0, |b| b.1) {
-                best = Some((p, score));
-            }
-        }
+        let (best, total) = self.rank_polygons();
         let (p, _) = best?;
         if total.is_nan() || total <= 0.0 {
             return None;

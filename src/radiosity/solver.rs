@@ -10,7 +10,8 @@ use crate::radiosity::formfactor::AcosMode;
 use crate::radiosity::hemicube::{Hemicube, Shot};
 use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings, Shooter};
 use crate::radiosity::spread::{self, ShooterParts};
-use crate::scene::{Rgb, Scene};
+use crate::radiosity::node::NodeId;
+use crate::scene::{DrawUnit, Rgb, Scene};
 use std::time::Instant;
 
 /// Every setting of a solve.
@@ -61,6 +62,81 @@ pub struct SolveSettings {
     /// many levels below where the mip selection put them ([`Decoder::set_refine`]); 0 keeps
     /// the paper's links.
     pub refine_links: u8,
+    /// Cut polygons shot in runs of pieces: where the greedy choice picks a piece of a
+    /// polygon the loader cut ([`Scene::split_elongated`]) at its root, the piece shoots
+    /// together with its neighbours along the cut, from the strip of the polygon as loaded
+    /// that they tile: the whole polygon where its longest edge is under twice the shooter
+    /// size (the side of the largest square root that is shot whole), else the fewest equal
+    /// runs that are. One shot instead of one per piece. Off shoots each piece by itself.
+    pub whole_cuts: bool,
+}
+
+/// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the
+/// pieces, the strip of the polygon as loaded that they tile (counter-clockwise, as a node's
+/// corners), its normal, and the pieces' unshot power and area together.
+struct WholeCut {
+    pieces: std::ops::Range<usize>,
+    corners: [glam::DVec3; 4],
+    normal: glam::DVec3,
+    power: Rgb,
+    area: f64,
+}
+
+/// A run of adjacent polygons that may shoot together: a cut polygon's pieces `pieces`
+/// tiling the strip `corners` of the polygon as loaded (normal `normal`), or one polygon
+/// by itself.
+#[derive(Clone, Debug)]
+struct PieceRun {
+    pieces: std::ops::Range<usize>,
+    corners: [glam::DVec3; 4],
+    normal: glam::DVec3,
+}
+
+/// The runs of [`SolveSettings::whole_cuts`], covering every polygon once in order: each cut
+/// polygon ([`DrawUnit`]) narrower than `limit` across its cut in the fewest equal runs of
+/// pieces whose strip is shorter than `limit` along it, every other polygon by itself.
+fn piece_runs(units: &[DrawUnit], limit: f64) -> Vec<PieceRun> {
+    let mut runs = Vec::with_capacity(units.len());
+    for u in units {
+        let c = u.outline.corners;
+        let edge = |a: usize, b: usize| (c[b] - c[a]).length();
+        // Piece i tiles the strip [i, i + 1] / count of the outline's parameter square along
+        // the cut: along u the edges 0-1 and 3-2 run along it, 1-2 and 0-3 across.
+        let (along, across) = if u.along_u {
+            (edge(0, 1).max(edge(3, 2)), edge(1, 2).max(edge(0, 3)))
+        } else {
+            (edge(1, 2).max(edge(0, 3)), edge(0, 1).max(edge(3, 2)))
+        };
+        let n = if u.count < 2 || across >= limit {
+            u.count
+        } else {
+            ((along / limit).floor() as usize + 1).min(u.count)
+        };
+        if n == u.count {
+            runs.extend((u.first..u.first + u.count).map(|q| PieceRun {
+                pieces: q..q + 1,
+                corners: c,
+                normal: u.outline.normal,
+            }));
+            continue;
+        }
+        let bound = |i: usize| (i * u.count + n / 2) / n;
+        for i in 0..n {
+            let (a, b) = (bound(i), bound(i + 1));
+            let (t0, t1) = (a as f64 / u.count as f64, b as f64 / u.count as f64);
+            let uv = if u.along_u {
+                [(t0, 0.0), (t1, 0.0), (t1, 1.0), (t0, 1.0)]
+            } else {
+                [(0.0, t0), (1.0, t0), (1.0, t1), (0.0, t1)]
+            };
+            runs.push(PieceRun {
+                pieces: u.first + a..u.first + b,
+                corners: uv.map(|(s, t)| crate::scene::bilinear(&c, s, t)),
+                normal: u.outline.normal,
+            });
+        }
+    }
+    runs
 }
 
 /// How a shot's power is accelerated.
@@ -138,6 +214,7 @@ impl SolveSettings {
             closure: true,
             power_centroid: true,
             refine_links: 0,
+            whole_cuts: true,
         }
     }
 
@@ -281,6 +358,9 @@ pub struct ShotRecord {
     pub index: usize,
     pub polygon: usize,
     pub level: u8,
+    /// Polygons the shot came from: 1, or the pieces of a cut polygon shot together
+    /// ([`SolveSettings::whole_cuts`]), of which `polygon` is the one the choice picked.
+    pub pieces: u32,
     pub res: u32,
     pub links: usize,
     /// Power the shooter sent, per channel.
@@ -360,6 +440,10 @@ pub struct Solver<'s, H: Hemicube> {
     /// cut is drawn whole), and per unit its vertices (3 per triangle drawn).
     unit_of: Vec<u32>,
     unit_vertices: Vec<u64>,
+    /// The runs of pieces that may shoot together ([`SolveSettings::whole_cuts`]), and per
+    /// polygon its run.
+    runs: Vec<PieceRun>,
+    run_of: Vec<u32>,
     /// Vertices of all units as the hemicube draws them.
     vertices_total: u64,
 }
@@ -396,6 +480,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             .iter()
             .map(|u| 3 * u.outline.triangle_count() as u64)
             .collect();
+        let runs = piece_runs(&units, 2.0 * settings.hierarchy.shooter_size);
+        let mut run_of = vec![0u32; scene.polygons.len()];
+        for (i, r) in runs.iter().enumerate() {
+            run_of[r.pieces.clone()].fill(i as u32);
+        }
+        let mut hierarchy = hierarchy;
+        hierarchy.set_shooter_groups(settings.whole_cuts.then(|| run_of.clone()))?;
         let mut decoder = Decoder::new(&hierarchy)?;
         decoder.set_acos(settings.acos);
         decoder.set_gaps(settings.closure);
@@ -427,6 +518,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             vertices_total: unit_vertices.iter().sum(),
             unit_of,
             unit_vertices,
+            runs,
+            run_of,
         })
     }
 
@@ -606,10 +699,16 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     pub fn step(&mut self) -> Result<Option<&ShotRecord>> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
-        let Some(shooter) = self.hierarchy.choose_shooter() else {
+        let Some(mut shooter) = self.hierarchy.choose_shooter() else {
             self.stopped = Some(StopReason::NothingToShoot);
             return Ok(None);
         };
+        let whole = self.whole_cut(&shooter);
+        if let Some(w) = &whole {
+            shooter.unshot = std::array::from_fn(|k| w.power[k] / w.area);
+            shooter.power = w.power;
+            shooter.area = w.area;
+        }
         let select_s = start.elapsed().as_secs_f64();
         let pp = self.hierarchy.push_pull_seconds() - pp_before;
         self.times.push_pull += pp;
@@ -620,10 +719,22 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         );
         let poly = &self.scene.polygons[shooter.polygon];
         let mut shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
+        if let Some(w) = &whole {
+            shot.corners = w.corners;
+            shot.centre = 0.25 * w.corners.iter().sum::<glam::DVec3>();
+            shot.tangent = w.corners[1] - w.corners[0];
+        }
         let node_centre = shot.centre;
         if self.settings.power_centroid {
-            if let Some((u, v)) = self.hierarchy.power_centroid(shooter.polygon, shooter.node) {
-                shot.centre = poly.point(u, v);
+            let centroid = match &whole {
+                Some(w) => self.pieces_power_centroid(w),
+                None => self
+                    .hierarchy
+                    .power_centroid(shooter.polygon, shooter.node)
+                    .map(|(u, v)| poly.point(u, v)),
+            };
+            if let Some(c) = centroid {
+                shot.centre = c;
             }
         }
         let leave_out = self.settings.hierarchy.leave_out;
@@ -785,7 +896,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         } else {
             1.0 - covered
         };
-        self.weigh_near_links(&shooter, db, uniform_extra);
+        self.weigh_near_links(&shooter, whole.as_ref(), db, uniform_extra);
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
         let mut capped = 0.0;
@@ -832,8 +943,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let received: Rgb = std::array::from_fn(|k| received_ff * db[k]);
         let escaped_fraction = escaped_fraction + capped / a_s;
         let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
-        self.hierarchy
-            .mark_shot_leaving(shooter.polygon, shooter.node, residual);
+        match &whole {
+            Some(w) => {
+                for q in w.pieces.clone() {
+                    self.hierarchy.mark_shot_leaving(q, NodeId::ROOT, residual);
+                }
+            }
+            None => {
+                self.hierarchy
+                    .mark_shot_leaving(shooter.polygon, shooter.node, residual);
+            }
+        }
         // The stop's magnitudes per leaf, once those per polygon meet the tolerance.
         self.leaf_magnitude = None;
         if let Some(tol) = self.settings.tolerance() {
@@ -862,6 +982,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             index: self.history.len(),
             polygon: shooter.polygon,
             level: shooter.node.level,
+            pieces: whole.as_ref().map_or(1, |w| w.pieces.len() as u32),
             res,
             links: self.links.len(),
             power: shooter.power,
@@ -877,19 +998,102 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         Ok(self.history.last())
     }
 
+    /// The run of a cut polygon's pieces that `shooter` should shoot with
+    /// ([`SolveSettings::whole_cuts`]): the shooter is a piece's root, the polygon is narrower
+    /// than twice the shooter size across the cut, and the run holds more than the piece.
+    /// Every piece of the run has non-negative unshot radiosity (no overshoot's debt paid
+    /// back at another piece's rate) and together they are not a strong shooter (which is
+    /// shot finer, not coarser). Push-pulls the run's pieces. `None`: shoot `shooter` alone.
+    fn whole_cut(&mut self, shooter: &Shooter) -> Option<WholeCut> {
+        if !self.settings.whole_cuts || shooter.node != NodeId::ROOT || shooter.near_levels > 0 {
+            return None;
+        }
+        let run = &self.runs[self.run_of[shooter.polygon] as usize];
+        if run.pieces.len() < 2 {
+            return None;
+        }
+        let (pieces, corners, normal) = (run.pieces.clone(), run.corners, run.normal);
+        let mut power = [0.0; 3];
+        let mut area = 0.0;
+        let t = Instant::now();
+        let mut debt = false;
+        for q in pieces.clone() {
+            self.hierarchy.push_pull(q);
+            let a = self.hierarchy.area(q, NodeId::ROOT);
+            let db = self.hierarchy.unshot(q, NodeId::ROOT);
+            debt |= db.iter().any(|&x| x < 0.0);
+            area += a;
+            for k in 0..3 {
+                power[k] += a * db[k];
+            }
+        }
+        self.times.push_pull += t.elapsed().as_secs_f64();
+        let strong = self.settings.hierarchy.strong_fraction;
+        let total = self.hierarchy.unshot_power_abs();
+        if debt || (strong > 0.0 && power.iter().sum::<f64>() >= strong * total) {
+            return None;
+        }
+        Some(WholeCut {
+            pieces,
+            corners,
+            normal,
+            power,
+            area,
+        })
+    }
+
+    /// Where a run's unshot power lies: its pieces' power centroids
+    /// ([`Hierarchy::power_centroid`]) weighted by their positive unshot power.
+    fn pieces_power_centroid(&self, w: &WholeCut) -> Option<glam::DVec3> {
+        let mut sum = glam::DVec3::ZERO;
+        let mut weight = 0.0;
+        for q in w.pieces.clone() {
+            let poly = &self.scene.polygons[q];
+            let power = self.hierarchy.area(q, NodeId::ROOT)
+                * self.hierarchy.unshot(q, NodeId::ROOT).iter().sum::<f64>();
+            if power <= 0.0 {
+                continue;
+            }
+            let Some((a, b)) = self.hierarchy.power_centroid(q, NodeId::ROOT) else {
+                continue;
+            };
+            sum += power * poly.point(a, b);
+            weight += power;
+        }
+        (weight > 0.0).then(|| sum / weight)
+    }
+
     /// Fills `link_weights` for this shot's links ([`spread`]), or leaves it empty when no link
     /// is weighted: with power-centroid shots on, the links near a node whose unshot radiosity
     /// varies take it where it lies, and every link is then scaled so the shot delivers what
     /// its unweighted links would. `db` is what the shot sends, of which `uniform_extra` is sent
     /// uniformly (an overshoot's share), so only the rest is weighted.
-    fn weigh_near_links(&mut self, shooter: &Shooter, db: Rgb, uniform_extra: Rgb) {
+    fn weigh_near_links(
+        &mut self,
+        shooter: &Shooter,
+        whole: Option<&WholeCut>,
+        db: Rgb,
+        uniform_extra: Rgb,
+    ) {
         self.link_weights.clear();
         if !self.settings.power_centroid {
             return;
         }
-        let poly = &self.scene.polygons[shooter.polygon];
-        let Some(parts) = ShooterParts::of(&self.hierarchy, poly, shooter.polygon, shooter.node)
-        else {
+        let parts = match whole {
+            Some(w) => ShooterParts::of_pieces(
+                &self.hierarchy,
+                &self.scene.polygons,
+                w.pieces.clone(),
+                shooter.unshot,
+                &w.corners,
+                w.normal,
+            ),
+            None => {
+                let poly = &self.scene.polygons[shooter.polygon];
+                ShooterParts::of(&self.hierarchy, poly, shooter.polygon, shooter.node)
+            }
+        };
+        let Some(parts) = parts else {
             return;
         };
         self.link_af.clear();

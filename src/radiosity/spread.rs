@@ -145,27 +145,14 @@ impl ShooterParts {
         let s = level - node.level;
         let side = 1u32 << s;
         let mut parts: Vec<Part> = Vec::with_capacity((side * side) as usize);
-        let mut channels = [true; 3];
         for dy in 0..side {
             for dx in 0..side {
                 let d = NodeId::new(level, (node.x << s) + dx, (node.y << s) + dy);
-                let unshot = hierarchy.unshot(p, d);
-                for k in 0..3 {
-                    channels[k] &= unshot[k] >= 0.0;
-                }
-                parts.push(Part::new(d.corners(poly), unshot));
+                parts.push(Part::new(d.corners(poly), hierarchy.unshot(p, d)));
             }
         }
         let mean = hierarchy.unshot(p, node);
-        for k in 0..3 {
-            channels[k] &= mean[k] > 0.0;
-            // A channel whose parts all lie within UNIFORM of the mean moves no weight by more.
-            let spread = parts
-                .iter()
-                .map(|d| (d.unshot[k] - mean[k]).abs())
-                .fold(0.0, f64::max);
-            channels[k] &= spread > UNIFORM * mean[k];
-        }
+        let channels = weighted_channels(&parts, mean);
         if channels == [false; 3] {
             return None;
         }
@@ -180,6 +167,42 @@ impl ShooterParts {
             channels,
             centre: node.centre(poly),
             normal: poly.normal,
+            near2: (NEAR_SIZES * diagonal).powi(2),
+        })
+    }
+
+    /// The parts of a run of a cut polygon's pieces shot together: the pieces `pieces` (of
+    /// `polygons`, each its root), whose mean unshot radiosity is `mean`, tiling the quad
+    /// `corners` with unit normal `normal`. `None` when weighting cannot change anything (as
+    /// [`ShooterParts::of`]).
+    pub fn of_pieces(
+        hierarchy: &Hierarchy,
+        polygons: &[Polygon],
+        pieces: std::ops::Range<usize>,
+        mean: Rgb,
+        corners: &[DVec3; 4],
+        normal: DVec3,
+    ) -> Option<Self> {
+        let parts: Vec<Part> = pieces
+            .map(|q| {
+                Part::new(
+                    NodeId::ROOT.corners(&polygons[q]),
+                    hierarchy.unshot(q, NodeId::ROOT),
+                )
+            })
+            .collect();
+        let channels = weighted_channels(&parts, mean);
+        if channels == [false; 3] {
+            return None;
+        }
+        let c = corners;
+        let diagonal = (c[2] - c[0]).length().max((c[3] - c[1]).length());
+        Some(ShooterParts {
+            parts,
+            mean,
+            channels,
+            centre: 0.25 * (c[0] + c[1] + c[2] + c[3]),
+            normal,
             near2: (NEAR_SIZES * diagonal).powi(2),
         })
     }
@@ -210,6 +233,20 @@ impl ShooterParts {
             }
         }))
     }
+}
+
+/// Per channel, whether `parts` are weighted against their node's `mean`: the mean is
+/// positive, no part is negative (an overshoot's debt), so the weight is a mean of
+/// non-negative ratios, and some part differs from the mean by more than [`UNIFORM`] of it (a
+/// channel whose parts all lie within that moves no weight by more).
+fn weighted_channels(parts: &[Part], mean: Rgb) -> [bool; 3] {
+    std::array::from_fn(|k| {
+        let spread = parts
+            .iter()
+            .map(|d| (d.unshot[k] - mean[k]).abs())
+            .fold(0.0, f64::max);
+        mean[k] > 0.0 && parts.iter().all(|d| d.unshot[k] >= 0.0) && spread > UNIFORM * mean[k]
+    })
 }
 
 /// The 16 parts of a node two levels down (row-major, 4 x 4), with each quarter whose four
