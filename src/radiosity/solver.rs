@@ -107,10 +107,13 @@ fn piece_runs(units: &[DrawUnit], limit: f64) -> Vec<PieceRun> {
         } else {
             (edge(1, 2).max(edge(0, 3)), edge(0, 1).max(edge(3, 2)))
         };
+        // At most `k` pieces (each `along / count` long) make a strip shorter than `limit`;
+        // `n` runs of `count / n` pieces, rounded, hold at most `k` each.
         let n = if u.count < 2 || across >= limit {
             u.count
         } else {
-            ((along / limit).floor() as usize + 1).min(u.count)
+            let k = ((limit * u.count as f64 / along).ceil() as usize).saturating_sub(1);
+            u.count.div_ceil(k.max(1))
         };
         if n == u.count {
             runs.extend((u.first..u.first + u.count).map(|q| PieceRun {

@@ -616,3 +616,117 @@ fn vertices_left_out_count_cut_polygons_as_drawn_whole() {
     assert!(faces > 0);
     assert_eq!(solver.left_out.vertices_culled, (total - kept) * faces);
 }
+
+/// A 10 x 1 strip cut into ten unit pieces, and a unit square: the runs of pieces that may
+/// shoot together cover every polygon once, in order; a run's strip is exactly its pieces'
+/// union; the fewest equal runs shorter than the limit along the cut, and none where the
+/// strip is not narrower than the limit across it.
+#[test]
+fn piece_runs_tile_each_cut_polygon_in_the_fewest_runs_under_the_limit() {
+    let loaded = Scene::from_polygons(
+        "strip",
+        vec![
+            quad(
+                [[0., 0., 0.], [10., 0., 0.], [10., 1., 0.], [0., 1., 0.]],
+                [0.5; 3],
+                [0.0; 3],
+            ),
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [1., 1., 1.], [1., 0., 1.]],
+                [0.5; 3],
+                [1.0; 3],
+            ),
+        ],
+        vec!["o".into()],
+    );
+    let scene = loaded.split_elongated(2.0, 0.0);
+    assert_eq!(scene.polygons.len(), 11, "ten pieces and the square");
+    let units = scene.draw_units();
+    let spans = |runs: &[PieceRun]| -> Vec<(usize, usize)> {
+        runs.iter().map(|r| (r.pieces.start, r.pieces.end)).collect()
+    };
+    // Limit 4: at most three unit pieces a run, so ten pieces in four runs, bounds
+    // round(10 i / 4).
+    let runs = piece_runs(&units, 4.0);
+    assert_eq!(spans(&runs), [(0, 3), (3, 5), (5, 8), (8, 10), (10, 11)]);
+    for r in &runs[..4] {
+        let (a, b) = (r.pieces.start as f64, r.pieces.end as f64);
+        let expect = [[a, 0., 0.], [b, 0., 0.], [b, 1., 0.], [a, 1., 0.]];
+        for (c, e) in r.corners.iter().zip(expect) {
+            assert!((*c - DVec3::from_array(e)).length() < 1e-12, "{r:?}");
+        }
+        // The strip is the pieces' union: the first piece's corners 0 and 3, the last's 1, 2.
+        let (first, last) = (&scene.polygons[r.pieces.start], &scene.polygons[r.pieces.end - 1]);
+        assert!((r.corners[0] - first.corners[0]).length() < 1e-12);
+        assert!((r.corners[2] - last.corners[2]).length() < 1e-12);
+        assert!((r.corners[1] - r.corners[0]).length() < 4.0);
+    }
+    // A limit above the length: the whole strip in one run, its outline as loaded.
+    let runs = piece_runs(&units, 20.0);
+    assert_eq!(spans(&runs), [(0, 10), (10, 11)]);
+    assert_eq!(runs[0].corners, loaded.polygons[0].corners);
+    // Not narrower than the limit across: every piece by itself.
+    let runs = piece_runs(&units, 1.0);
+    assert_eq!(runs.len(), 11);
+    assert!(runs.iter().enumerate().all(|(i, r)| r.pieces == (i..i + 1)));
+}
+
+/// An emitting 4 x 1 strip cut into four pieces over a receiving strip cut the same way: the
+/// first shot sends the four pieces' power at once from the strip as loaded, and leaves every
+/// piece shot; with `whole_cuts` off it sends one piece's.
+#[test]
+fn a_run_of_pieces_shoots_once_with_their_power_and_leaves_each_piece_shot() {
+    let loaded = Scene::from_polygons(
+        "strips",
+        vec![
+            quad(
+                [[0., 0., 1.], [0., 1., 1.], [4., 1., 1.], [4., 0., 1.]],
+                [0.5; 3],
+                [1.0; 3],
+            ),
+            quad(
+                [[0., 0., 0.], [4., 0., 0.], [4., 1., 0.], [0., 1., 0.]],
+                [0.5; 3],
+                [0.0; 3],
+            ),
+        ],
+        vec!["o".into()],
+    );
+    let scene = loaded.split_elongated(2.0, 0.0);
+    assert_eq!(scene.polygons.len(), 8);
+    for whole in [true, false] {
+        let mut s = settings(&scene, 2.0);
+        s.hierarchy.shooter_size = 10.0;
+        // The strip holds all the power: a strong shooter is shot finer, never together.
+        s.hierarchy.strong_fraction = 0.0;
+        s.whole_cuts = whole;
+        // Every pixel links the receiver's first piece with F = 1/4.
+        let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
+            let mut g = Grid::new(shot.res);
+            g.fill_all(pixel(4, NodeId::ROOT, 0.25));
+            g
+        });
+        let (mut solver, log) = make_solver(&scene, s, fake);
+        let record = solver.step().unwrap().unwrap().clone();
+        let shot = &log.shots()[0];
+        let (pieces, area) = if whole { (4, 4.0) } else { (1, 1.0) };
+        assert_eq!(record.pieces, pieces);
+        assert!(close(shot.area, area, 1e-12), "{}", shot.area);
+        assert!(close(record.power[0], area, 1e-12), "{:?}", record.power);
+        if whole {
+            assert_eq!(shot.corners, loaded.polygons[0].corners);
+            let centre = DVec3::new(2.0, 0.5, 1.0);
+            assert!((shot.centre - centre).length() < 1e-12, "{}", shot.centre);
+        }
+        let left: Vec<f64> = (0..4)
+            .map(|q| solver.hierarchy.unshot(q, NodeId::ROOT)[0])
+            .collect();
+        let shot_pieces = left.iter().filter(|&&u| u == 0.0).count();
+        assert_eq!(shot_pieces, pieces as usize, "{left:?}");
+        assert!(left.iter().all(|&u| u == 0.0 || u == 1.0), "{left:?}");
+        // The receiver's piece took rho * dB * F, dB the run's mean unshot radiosity (1).
+        solver.hierarchy.push_pull(4);
+        let b = solver.hierarchy.unshot(4, NodeId::ROOT)[0];
+        assert!(close(b, 0.5 * 0.25, 1e-12), "{b}");
+    }
+}

@@ -172,7 +172,7 @@ impl ShooterParts {
     }
 
     /// The parts of a run of a cut polygon's pieces shot together: the pieces `pieces` (of
-    /// `polygons`, each its root), whose mean unshot radiosity is `mean`, tiling the quad
+    /// `polygons`, each its descendants [`PART_LEVELS`] down), whose mean unshot radiosity is `mean`, tiling the quad
     /// `corners` with unit normal `normal`. `None` when weighting cannot change anything (as
     /// [`ShooterParts::of`]).
     pub fn of_pieces(
@@ -183,14 +183,18 @@ impl ShooterParts {
         corners: &[DVec3; 4],
         normal: DVec3,
     ) -> Option<Self> {
-        let parts: Vec<Part> = pieces
-            .map(|q| {
-                Part::new(
-                    NodeId::ROOT.corners(&polygons[q]),
-                    hierarchy.unshot(q, NodeId::ROOT),
-                )
-            })
-            .collect();
+        // Each piece's descendants PART_LEVELS down (or its leaves), as a node's parts are.
+        let mut parts: Vec<Part> = Vec::new();
+        for q in pieces {
+            let level = PART_LEVELS.min(hierarchy.depth(q));
+            let side = 1u32 << level;
+            for y in 0..side {
+                for x in 0..side {
+                    let d = NodeId::new(level, x, y);
+                    parts.push(Part::new(d.corners(&polygons[q]), hierarchy.unshot(q, d)));
+                }
+            }
+        }
         let channels = weighted_channels(&parts, mean);
         if channels == [false; 3] {
             return None;
