@@ -278,67 +278,71 @@ fn the_same_scene_at_1e_minus_3_and_1e4_units_gives_the_same_radiosity() {
 
 // Cut polygons' pieces shot together in runs: a closed 6 x 1 x 1 box whose four long faces
 // are cut into six pieces each (aspect 6 above the default 4), with shooters of 1.3 m, so
-// runs are shorter than 2.6 m: three runs of two pieces a face. Uniform rho = 0.5 and E = 1
+// runs are shorter than 2.6 m: three runs of two pieces a face. The power identity holds at
+// every shot, runs included (the bookkeeping to 1e-9, the identity to the form factors'
+// 1 %), with plain shooting and with the default acceleration (whose residuals leave pieces
+// of one run with debts of either sign). With plain shooting, uniform rho = 0.5 and E = 1
 // give B = 2 on every patch exactly; measured -0.11..+0.02 % (each piece by itself -0.13..
 // -0.06 %), so 0.5 % leaves a margin of four and still fails a run's near links weighted
-// by whole pieces (+1.0 % on an end face; they are weighted by the pieces' parts). The
-// power identity holds at every shot, runs included (the bookkeeping to 1e-9, the identity
-// to the form factors' 1 %), and the solve is deterministic.
+// by whole pieces (+1.0 % on an end face; they are weighted by the pieces' parts). (The
+// default acceleration's stop leaves -1.2..+1.1 % here, runs or not.) The solve is
+// deterministic.
 #[test]
 fn runs_of_pieces_keep_the_closed_box_exact_and_the_power_identity() {
+    use miprad::radiosity::solver::Acceleration;
     let loaded = closed_box([6.0, 1.0, 1.0], 0.5, 1.0);
-    let mut s = settings(&loaded, Variant::HybridClamp);
-    s.hierarchy.shooter_size = 1.3;
-    // Every face emits, so a run of two pieces holds 2 of 26 units of power, above the
-    // strong-shooter share that is shot finer; and plain shooting leaves no overshoot's
-    // debt, which keeps a run from forming.
-    s.hierarchy.strong_fraction = 0.0;
-    s.accel = miprad::radiosity::solver::Acceleration::Plain;
-    s.until = Some(1e-3);
-    let scene = miprad::session::mesh(&loaded, &s);
-    assert_eq!(scene.polygons.len(), 2 + 4 * 6);
     let gpu = gpu();
-    let mut histories = Vec::new();
-    for _ in 0..2 {
-        let mut session = Session::new(&gpu, &scene, &s).unwrap();
-        let solver = &mut session.solver;
+    for (accel, repeats) in [(Acceleration::Plain, 2), (Acceleration::Auto, 1)] {
+        let mut s = settings(&loaded, Variant::HybridClamp);
+        s.hierarchy.shooter_size = 1.3;
+        // Every face emits, so a run of two pieces holds 2 of 26 units of power, above the
+        // strong-shooter share that is shot finer.
+        s.hierarchy.strong_fraction = 0.0;
+        s.accel = accel;
+        s.until = Some(1e-3);
+        let scene = miprad::session::mesh(&loaded, &s);
+        assert_eq!(scene.polygons.len(), 2 + 4 * 6);
         let expected: f64 = scene.emitted_power().iter().sum::<f64>() / 0.5;
-        while solver.step().unwrap().is_some() {
-            let h = &solver.hierarchy;
-            let total: f64 = h.total_power_exact().iter().sum();
-            let unshot: f64 = h.unshot_power_exact().iter().sum();
-            let bookkept: f64 = h.total_power().iter().sum();
-            let shot = solver.history.len();
-            assert!((bookkept / total - 1.0).abs() < 1e-9, "shot {shot}");
-            let identity = total + unshot;
-            assert!(
-                (identity / expected - 1.0).abs() < 0.01,
-                "shot {shot}: {identity} vs {expected}"
-            );
-            if solver.done() {
-                break;
+        let mut histories = Vec::new();
+        for _ in 0..repeats {
+            let mut session = Session::new(&gpu, &scene, &s).unwrap();
+            let solver = &mut session.solver;
+            while !solver.done() && solver.step().unwrap().is_some() {
+                let h = &solver.hierarchy;
+                let total: f64 = h.total_power_exact().iter().sum();
+                let unshot: f64 = h.unshot_power_exact().iter().sum();
+                let bookkept: f64 = h.total_power().iter().sum();
+                let shot = solver.history.len();
+                assert!((bookkept / total - 1.0).abs() < 1e-9, "{accel:?} shot {shot}");
+                let identity = total + unshot;
+                assert!(
+                    (identity / expected - 1.0).abs() < 0.01,
+                    "{accel:?} shot {shot}: {identity} vs {expected}"
+                );
             }
-        }
-        let runs = solver.history.iter().filter(|r| r.pieces > 1).count();
-        assert!(runs > 0, "no shot took a run of pieces");
-        let solved = session.finish().unwrap();
-        for o in &solved.report.objects {
-            assert!(
-                (o.mean_radiosity[0] / 2.0 - 1.0).abs() < 0.005,
-                "{}: {:?}",
-                o.name,
-                o.mean_radiosity
+            let runs = solver.history.iter().filter(|r| r.pieces > 1).count();
+            assert!(runs > 0, "{accel:?}: no shot took a run of pieces");
+            let solved = session.finish().unwrap();
+            if accel == Acceleration::Plain {
+                for o in &solved.report.objects {
+                    assert!(
+                        (o.mean_radiosity[0] / 2.0 - 1.0).abs() < 0.005,
+                        "{}: {:?}",
+                        o.name,
+                        o.mean_radiosity
+                    );
+                }
+            }
+            histories.push(
+                solved
+                    .report
+                    .history
+                    .iter()
+                    .map(|r| (r.polygon, r.level, r.pieces, r.res, r.power))
+                    .collect::<Vec<_>>(),
             );
         }
-        histories.push(
-            solved
-                .report
-                .history
-                .iter()
-                .map(|r| (r.polygon, r.level, r.pieces, r.res, r.power))
-                .collect::<Vec<_>>(),
-        );
+        assert!(histories.windows(2).all(|w| w[0] == w[1]), "{accel:?}");
     }
-    assert_eq!(histories[0], histories[1]);
     assert_clean(&gpu);
 }

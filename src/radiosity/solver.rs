@@ -1004,9 +1004,11 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// The run of a cut polygon's pieces that `shooter` should shoot with
     /// ([`SolveSettings::whole_cuts`]): the shooter is a piece's root, the polygon is narrower
     /// than twice the shooter size across the cut, and the run holds more than the piece.
-    /// Every piece of the run has non-negative unshot radiosity (no overshoot's debt paid
-    /// back at another piece's rate) and together they are not a strong shooter (which is
-    /// shot finer, not coarser). Push-pulls the run's pieces. `None`: shoot `shooter` alone.
+    /// The run's unshot power has the sign of the piece's (a piece paying back an
+    /// overshoot's debt is not turned into a shot of its neighbours' power) and is not a
+    /// strong shooter's (which is shot finer, not coarser). Pieces may differ in sign: the
+    /// run sends its mean and every piece keeps the same residual, so the power identity
+    /// holds whatever each held. Push-pulls the run's pieces. `None`: shoot `shooter` alone.
     fn whole_cut(&mut self, shooter: &Shooter) -> Option<WholeCut> {
         if !self.settings.whole_cuts || shooter.node != NodeId::ROOT || shooter.near_levels > 0 {
             return None;
@@ -1019,12 +1021,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let mut power = [0.0; 3];
         let mut area = 0.0;
         let t = Instant::now();
-        let mut debt = false;
         for q in pieces.clone() {
             self.hierarchy.push_pull(q);
             let a = self.hierarchy.area(q, NodeId::ROOT);
             let db = self.hierarchy.unshot(q, NodeId::ROOT);
-            debt |= db.iter().any(|&x| x < 0.0);
             area += a;
             for k in 0..3 {
                 power[k] += a * db[k];
@@ -1033,7 +1033,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.times.push_pull += t.elapsed().as_secs_f64();
         let strong = self.settings.hierarchy.strong_fraction;
         let total = self.hierarchy.unshot_power_abs();
-        if debt || (strong > 0.0 && power.iter().sum::<f64>() >= strong * total) {
+        let (sum, own) = (power.iter().sum::<f64>(), shooter.power.iter().sum::<f64>());
+        if sum * own <= 0.0 || (strong > 0.0 && sum.abs() >= strong * total) {
             return None;
         }
         Some(WholeCut {
