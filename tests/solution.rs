@@ -40,29 +40,65 @@ fn small_box() -> (Scene, SolveSettings) {
 /// the same shots are taken in the same order from the same state).
 #[test]
 fn resuming_500_shots_to_1000_equals_an_uninterrupted_solve() {
-    let gpu = gpu();
-    let (scene, mut s) = small_box();
-    s.shots = Some(500);
-    let mut first = Session::new(&gpu, &scene, &s).unwrap();
-    first.run(|_| {}).unwrap();
-    let bytes = first.solution().to_bytes();
-    drop(first);
-    let saved = Solution::from_bytes(&bytes).unwrap();
-    assert_eq!(saved.shots(), 500);
+    let (scene, s) = small_box();
+    resume_equals_uninterrupted(&scene, s, 500, 1000);
+}
 
-    let mut s1000 = saved.settings.clone();
-    s1000.shots = Some(1000);
-    let mut resumed = Session::new(&gpu, &scene, &s1000).unwrap();
+/// The same with a cut polygon's pieces shot together: a 6 x 1 x 0.6 box whose long faces are
+/// cut in six, with shooters of 1.3 (runs of two pieces), its groups rebuilt on resume.
+#[test]
+fn resuming_a_solve_with_runs_of_pieces_equals_an_uninterrupted_solve() {
+    let mut loaded = closed_box([6.0, 1.0, 0.6], 0.6, 0.0);
+    loaded.polygons[1].emission = [5.0, 4.0, 3.0];
+    let mut s = SolveSettings::for_scene(&loaded);
+    s.hierarchy.shooter_size = 1.3;
+    s.hierarchy.strong_fraction = 0.0;
+    s.max_res = 32;
+    s.min_res = 16;
+    s.until = Some(0.0);
+    let scene = miprad::session::mesh(&loaded, &s);
+    assert!(
+        scene.polygons.len() > loaded.polygons.len(),
+        "the long faces are cut"
+    );
+    let history = resume_equals_uninterrupted(&scene, s, 100, 200);
+    assert!(
+        history.iter().any(|&(_, _, pieces, _, _)| pieces > 1),
+        "runs were shot"
+    );
+}
+
+/// Solves `first` shots, saves them to bytes, reads them back and resumes to `total` in a new
+/// session, and checks shot for shot and leaf for leaf against `total` shots in one session.
+/// Returns the shots as (polygon, level, pieces, resolution, links).
+fn resume_equals_uninterrupted(
+    scene: &Scene,
+    mut s: SolveSettings,
+    first: usize,
+    total: usize,
+) -> Vec<(usize, u8, u32, u32, usize)> {
+    let gpu = gpu();
+    s.shots = Some(first);
+    let mut session = Session::new(&gpu, scene, &s).unwrap();
+    session.run(|_| {}).unwrap();
+    let bytes = session.solution().to_bytes();
+    drop(session);
+    let saved = Solution::from_bytes(&bytes).unwrap();
+    assert_eq!(saved.shots(), first);
+
+    let mut s_total = saved.settings.clone();
+    s_total.shots = Some(total);
+    let mut resumed = Session::new(&gpu, scene, &s_total).unwrap();
     resumed.restore(&saved).unwrap();
     resumed.run(|_| {}).unwrap();
     let resumed = resumed.finish().unwrap();
-    let whole = miprad::session::solve(&gpu, &scene, &s1000, |_| {}).unwrap();
-    assert_eq!(resumed.report.shots, 1000);
-    assert_eq!(whole.report.shots, 1000);
+    let whole = miprad::session::solve(&gpu, scene, &s_total, |_| {}).unwrap();
+    assert_eq!(resumed.report.shots, total);
+    assert_eq!(whole.report.shots, total);
     let shots = |r: &miprad::radiosity::report::Report| {
         r.history
             .iter()
-            .map(|h| (h.polygon, h.level, h.res, h.links))
+            .map(|h| (h.polygon, h.level, h.pieces, h.res, h.links))
             .collect::<Vec<_>>()
     };
     assert_eq!(
@@ -84,6 +120,7 @@ fn resuming_500_shots_to_1000_equals_an_uninterrupted_solve() {
     }
     println!("resumed vs uninterrupted: largest relative leaf difference {worst:e}");
     assert_clean(&gpu);
+    shots(&whole.report)
 }
 
 /// The command line's resume: 6 shots saved, resumed to 12, equal to 12 shots at once; the

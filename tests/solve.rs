@@ -313,7 +313,10 @@ fn runs_of_pieces_keep_the_closed_box_exact_and_the_power_identity() {
                 let unshot: f64 = h.unshot_power_exact().iter().sum();
                 let bookkept: f64 = h.total_power().iter().sum();
                 let shot = solver.history.len();
-                assert!((bookkept / total - 1.0).abs() < 1e-9, "{accel:?} shot {shot}");
+                assert!(
+                    (bookkept / total - 1.0).abs() < 1e-9,
+                    "{accel:?} shot {shot}"
+                );
                 let identity = total + unshot;
                 assert!(
                     (identity / expected - 1.0).abs() < 0.01,

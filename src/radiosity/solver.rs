@@ -9,8 +9,8 @@ use crate::radiosity::decode::{DecodeStats, Decoder, Link, Variant};
 use crate::radiosity::formfactor::AcosMode;
 use crate::radiosity::hemicube::{Hemicube, Shot};
 use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings, Shooter};
-use crate::radiosity::spread::{self, ShooterParts};
 use crate::radiosity::node::NodeId;
+use crate::radiosity::spread::{self, ShooterParts};
 use crate::scene::{DrawUnit, Rgb, Scene};
 use std::time::Instant;
 

@@ -643,7 +643,9 @@ fn piece_runs_tile_each_cut_polygon_in_the_fewest_runs_under_the_limit() {
     assert_eq!(scene.polygons.len(), 11, "ten pieces and the square");
     let units = scene.draw_units();
     let spans = |runs: &[PieceRun]| -> Vec<(usize, usize)> {
-        runs.iter().map(|r| (r.pieces.start, r.pieces.end)).collect()
+        runs.iter()
+            .map(|r| (r.pieces.start, r.pieces.end))
+            .collect()
     };
     // Limit 4: at most three unit pieces a run, so ten pieces in four runs, bounds
     // round(10 i / 4).
@@ -656,7 +658,10 @@ fn piece_runs_tile_each_cut_polygon_in_the_fewest_runs_under_the_limit() {
             assert!((*c - DVec3::from_array(e)).length() < 1e-12, "{r:?}");
         }
         // The strip is the pieces' union: the first piece's corners 0 and 3, the last's 1, 2.
-        let (first, last) = (&scene.polygons[r.pieces.start], &scene.polygons[r.pieces.end - 1]);
+        let (first, last) = (
+            &scene.polygons[r.pieces.start],
+            &scene.polygons[r.pieces.end - 1],
+        );
         assert!((r.corners[0] - first.corners[0]).length() < 1e-12);
         assert!((r.corners[2] - last.corners[2]).length() < 1e-12);
         assert!((r.corners[1] - r.corners[0]).length() < 4.0);
