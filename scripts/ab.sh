@@ -19,6 +19,8 @@
 #       --shots SHOTS` (default 16), the report's `per_shot_s.raster` and `per_shot_s.total`;
 #   (c) the floor ratio: (b)'s raster over the same with `--floor-shader` (a trivial ID-only
 #       fragment shader: the pass's cost without the analytic form factor).
+# OLD_ARGS (default empty) is added to the old binary's (a) solves: e.g. `--overshoot` for a
+# build whose best acceleration was not its default.
 # Prints every round, then the medians and new/old. Fails with one line if a revision does not
 # resolve or a build or a run fails (the build's log is kept under target/ab/).
 set -euo pipefail
@@ -28,6 +30,7 @@ runs=${RUNS:-3}
 until_f=${UNTIL:-0.01}
 shots=${SHOTS:-16}
 hall=${HALL:-0}
+read -r -a old_args <<<"${OLD_ARGS:-}"
 ab=$root/target/ab
 mkdir -p "$ab"
 
@@ -88,9 +91,10 @@ scenes=(room)
 measure() {
     local side=$1 round=$2 bin
     [[ $side == old ]] && bin=$old_bin || bin=$new_bin
-    local s
+    local s extra=()
+    [[ $side == old ]] && extra=("${old_args[@]}")
     for s in "${scenes[@]}"; do
-        "$bin" solve "scenes/$s/$s.obj" --until "$until_f" --report "$out/$side-$round-until-$s.json" \
+        "$bin" solve "scenes/$s/$s.obj" --until "$until_f" "${extra[@]}" --report "$out/$side-$round-until-$s.json" \
             >"$out/log" 2>&1 || die "$side: solve --until on $s failed: $(grep -m1 '^error' "$out/log" || tail -1 "$out/log")"
     done
     for mode in analytic floor; do
@@ -128,7 +132,10 @@ rows.append((f"(b) room R 256: whole shot, ms", per("old", "analytic", "total"),
 rows.append((f"(c) room R 256: raster, floor shader, ms", per("old", "floor", "raster"), per("new", "floor", "raster")))
 ratio = lambda side: [a / b for a, b in zip(per(side, "analytic", "raster"), per(side, "floor", "raster"))]
 rows.append((f"(c) room R 256: analytic / floor raster", ratio("old"), ratio("new")))
-print(f"old = {old}, new = {new}; {runs} rounds alternating, {shots} shots at R 256; medians (each round)")
+import os
+old_args = os.environ.get("OLD_ARGS", "")
+old_note = f" (its solves to unshot with {old_args})" if old_args else ""
+print(f"old = {old}{old_note}, new = {new}; {runs} rounds alternating, {shots} shots at R 256; medians (each round)")
 print(f"{'':<42}{'old':>10}{'new':>10}{'new/old':>9}   rounds old | new")
 for label, o, n in rows:
     mo, mn = statistics.median(o), statistics.median(n)
