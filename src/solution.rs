@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -392,6 +392,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.u8(s.refine_links);
     o.f32(s.near_receiver);
     o.flag(s.whole_cuts);
+    o.u8(s.refine_strong);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -459,6 +460,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         refine_links: r.u8()?,
         near_receiver: r.f32()?,
         whole_cuts: r.flag("whole cuts")?,
+        refine_strong: r.u8()?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;

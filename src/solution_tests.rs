@@ -145,10 +145,13 @@ fn a_file_round_trips_bit_exactly() {
     assert_eq!(bits(&a.sent_returned), bits(&b.sent_returned));
     assert_eq!(a.history.len(), 7);
     for (x, y) in a.history.iter().zip(&b.history) {
-        // Every field but the links' level histogram, which the format does not keep.
+        // Every field but the links' level histogram and the refined count, which the format
+        // does not keep.
         assert_eq!(x.decode.links_by_level, [0; LINK_LEVELS]);
+        assert_eq!(x.decode.refined, 0);
         let mut y = y.clone();
         y.decode.links_by_level = [0; LINK_LEVELS];
+        y.decode.refined = 0;
         assert_eq!(format!("{x:?}"), format!("{y:?}"));
     }
     assert_eq!(

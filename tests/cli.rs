@@ -85,6 +85,10 @@ fn solve_writes_a_complete_report_or_none() {
         &cornell(),
         "--shots",
         "3",
+        // The level histogram counts each link where the mip selection put it, and a refined
+        // link becomes several: without refinement the two counts must agree.
+        "--refine-strong",
+        "0",
         "--validate",
         "--report",
         r,

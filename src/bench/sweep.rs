@@ -139,6 +139,7 @@ impl Config {
             s.hierarchy.near_fraction = 0.0;
             s.power_centroid = false;
             s.near_receiver = 0.0;
+            s.refine_strong = 0;
         }
         s
     }

@@ -136,6 +136,9 @@ pub(crate) struct SolveArgs {
     /// Receive an unoccluded link at finer nodes where its analytic form factor varies by more than a tenth across the node, each valued at its own centre, at most K levels below where the mip selection put it (removes the steps a coarse link leaves on a face lit at a grazing angle; 0: off, the paper's links) [default: 0].
     #[arg(long, value_name = "K")]
     pub refine_links: Option<u8>,
+    /// As --refine-links, for the strongest shots only (those as strong as the first, which take the largest hemicube: the direct light), at least K levels (0: off, the paper's links) [default: 2].
+    #[arg(long, value_name = "K")]
+    pub refine_strong: Option<u8>,
     /// Shoot each piece of a polygon cut by --max-aspect by itself (the paper's shooters) instead of shooting the pieces together from the polygon as loaded wherever that polygon is smaller than twice the shooter size and its pieces have been picked at their roots.
     #[arg(long)]
     pub piece_shooters: bool,
@@ -171,6 +174,9 @@ impl SolveArgs {
         s.power_centroid = !self.centre_shots;
         if let Some(k) = self.refine_links {
             s.refine_links = k;
+        }
+        if let Some(k) = self.refine_strong {
+            s.refine_strong = k;
         }
         s.depth_prepass = !self.no_depth_prepass;
         s.whole_cuts = !self.piece_shooters;

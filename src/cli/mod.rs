@@ -81,6 +81,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::StrongFraction => "--strong-shooter",
         Setting::NearFraction => "--near-shooter",
         Setting::RefineLinks => "--refine-links",
+        Setting::RefineStrong => "--refine-strong",
         Setting::Camera => "--camera",
         Setting::ImageSize => "--width/--height",
         Setting::Exposure => "--exposure",

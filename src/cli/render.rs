@@ -75,7 +75,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 30] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 31] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -93,6 +93,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 30] = [
     "no_closure",
     "centre_shots",
     "refine_links",
+    "refine_strong",
     "piece_shooters",
     "no_leave_out",
     "floor_shader",

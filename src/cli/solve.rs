@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 22] = [
+pub(crate) const SHAPING: [&str; 23] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -38,6 +38,7 @@ pub(crate) const SHAPING: [&str; 22] = [
     "no_closure",
     "centre_shots",
     "refine_links",
+    "refine_strong",
     "piece_shooters",
     "no_leave_out",
     "floor_shader",

@@ -62,6 +62,13 @@ pub struct SolveSettings {
     /// many levels below where the mip selection put them ([`Decoder::set_refine`]); 0 keeps
     /// the paper's links.
     pub refine_links: u8,
+    /// As `refine_links`, for the strongest shots only: those whose power gives them the
+    /// largest resolution ([`Solver::resolution`]: at least as strong as the first shot; the
+    /// direct light), at least this many levels. A strong shot's links carry the most energy
+    /// each, and its coarse links leave the largest steps (the Cornell blocks' faces lit at a
+    /// grazing angle); the weak tail keeps the mip selection's links. 0 keeps the paper's
+    /// links.
+    pub refine_strong: u8,
     /// Cut polygons shot in runs of pieces: where the greedy choice picks a piece of a
     /// polygon the loader cut ([`Scene::split_elongated`]) at its root, the piece shoots
     /// together with its neighbours along the cut, from the strip of the polygon as loaded
@@ -217,10 +224,16 @@ impl SolveSettings {
             closure: true,
             power_centroid: true,
             refine_links: 0,
+            refine_strong: Self::DEFAULT_REFINE_STRONG,
             whole_cuts: true,
         }
     }
 
+    /// Default [`SolveSettings::refine_strong`]: two levels. Cornell box, default stop, against
+    /// the path-traced reference: lit RMS 1.82 % -> 1.71 %, the tall block's column sawtooth
+    /// (the standard deviation of neighbouring columns' differences) 3.0 -> 1.05 points, in the
+    /// same time; three levels refine the same links (docs/results.md).
+    pub const DEFAULT_REFINE_STRONG: u8 = 2;
     /// Default largest hemicube resolution.
     pub const DEFAULT_MAX_RES: u32 = 256;
     /// Default smallest hemicube resolution.
@@ -291,15 +304,19 @@ impl SolveSettings {
                 ));
             }
         }
-        if self.refine_links > crate::radiosity::node::MAX_LEVEL {
-            return Err(Error::setting(
-                Setting::RefineLinks,
-                format!(
-                    "{} must be at most the deepest level, {}",
-                    self.refine_links,
-                    crate::radiosity::node::MAX_LEVEL
-                ),
-            ));
+        for (levels, setting) in [
+            (self.refine_links, Setting::RefineLinks),
+            (self.refine_strong, Setting::RefineStrong),
+        ] {
+            if levels > crate::radiosity::node::MAX_LEVEL {
+                return Err(Error::setting(
+                    setting,
+                    format!(
+                        "{levels} must be at most the deepest level, {}",
+                        crate::radiosity::node::MAX_LEVEL
+                    ),
+                ));
+            }
         }
         if self.shots == Some(0) {
             return Err(Error::setting(Setting::Shots, "must be at least 1"));
@@ -787,6 +804,12 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             let t = Instant::now();
             let occlusion = !culling.as_ref().is_some_and(|c| c.no_occluder);
             self.decoder.prepare(shot.res)?;
+            let strong = shot.res == self.settings.max_res;
+            self.decoder.set_refine(if strong {
+                self.settings.refine_links.max(self.settings.refine_strong)
+            } else {
+                self.settings.refine_links
+            });
             let decode = self.decoder.decode_with(
                 &readback,
                 &shot,
