@@ -789,10 +789,12 @@ impl Hierarchy {
         (best, total)
     }
 
-    /// Greedy shooter choice (docs/method.md, section 1.7): the polygon with the most unshot power,
-    /// push-pulled if dirty, then down from its root into the child with the most unshot power
-    /// while that child keeps at least `min_power_fraction` of the scene's unshot power and is at
-    /// least `shooter_size` large. `None` when nothing is left to shoot.
+    /// Greedy shooter choice (docs/method.md, section 1.7): the polygon with the most unshot
+    /// power (with shooter groups, [`Hierarchy::set_shooter_groups`], the strongest polygon of
+    /// the group with the most), push-pulled if dirty, then down from its root into the child
+    /// with the most unshot power while that child keeps at least `min_power_fraction` of the
+    /// scene's unshot power and is at least `shooter_size` large. `None` when nothing is left
+    /// to shoot.
     /// O(polygons + depth), plus the push-pull when the polygon is dirty.
     pub fn choose_shooter(&mut self) -> Option<Shooter> {
         // With overshooting, unshot power can be negative and must be shot too, but later:

@@ -723,14 +723,14 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             self.stopped = Some(StopReason::NothingToShoot);
             return Ok(None);
         };
-        let whole = self.whole_cut(&shooter);
+        let (whole, run_pp) = self.whole_cut(&shooter);
         if let Some(w) = &whole {
             shooter.unshot = std::array::from_fn(|k| w.power[k] / w.area);
             shooter.power = w.power;
             shooter.area = w.area;
         }
         let select_s = start.elapsed().as_secs_f64();
-        let pp = self.hierarchy.push_pull_seconds() - pp_before;
+        let pp = self.hierarchy.push_pull_seconds() - pp_before + run_pp;
         self.times.push_pull += pp;
         self.times.select += select_s - pp;
 
@@ -1031,14 +1031,15 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// overshoot's debt is not turned into a shot of its neighbours' power) and is not a
     /// strong shooter's (which is shot finer, not coarser). Pieces may differ in sign: the
     /// run sends its mean and every piece keeps the same residual, so the power identity
-    /// holds whatever each held. Push-pulls the run's pieces. `None`: shoot `shooter` alone.
-    fn whole_cut(&mut self, shooter: &Shooter) -> Option<WholeCut> {
+    /// holds whatever each held. Push-pulls the run's pieces and returns the seconds that
+    /// took beside the run. `None`: shoot `shooter` alone.
+    fn whole_cut(&mut self, shooter: &Shooter) -> (Option<WholeCut>, f64) {
         if !self.settings.whole_cuts || shooter.node != NodeId::ROOT || shooter.near_levels > 0 {
-            return None;
+            return (None, 0.0);
         }
         let run = &self.runs[self.run_of[shooter.polygon] as usize];
         if run.pieces.len() < 2 {
-            return None;
+            return (None, 0.0);
         }
         let (pieces, corners, normal) = (run.pieces.clone(), run.corners, run.normal);
         let mut power = [0.0; 3];
@@ -1053,20 +1054,21 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 power[k] += a * db[k];
             }
         }
-        self.times.push_pull += t.elapsed().as_secs_f64();
+        let pp = t.elapsed().as_secs_f64();
         let strong = self.settings.hierarchy.strong_fraction;
         let total = self.hierarchy.unshot_power_abs();
         let (sum, own) = (power.iter().sum::<f64>(), shooter.power.iter().sum::<f64>());
         if sum * own <= 0.0 || (strong > 0.0 && sum.abs() >= strong * total) {
-            return None;
+            return (None, pp);
         }
-        Some(WholeCut {
+        let run = WholeCut {
             pieces,
             corners,
             normal,
             power,
             area,
-        })
+        };
+        (Some(run), pp)
     }
 
     /// Where a run's unshot power lies: its pieces' power centroids

@@ -172,9 +172,9 @@ impl ShooterParts {
     }
 
     /// The parts of a run of a cut polygon's pieces shot together: the pieces `pieces` (of
-    /// `polygons`, each its descendants [`PART_LEVELS`] down), whose mean unshot radiosity is `mean`, tiling the quad
-    /// `corners` with unit normal `normal`. `None` when weighting cannot change anything (as
-    /// [`ShooterParts::of`]).
+    /// `polygons`, each by its descendants [`PART_LEVELS`] down), whose mean unshot radiosity
+    /// is `mean`, tiling the quad `corners` with unit normal `normal`. `None` when weighting
+    /// cannot change anything (as [`ShooterParts::of`]).
     pub fn of_pieces(
         hierarchy: &Hierarchy,
         polygons: &[Polygon],
