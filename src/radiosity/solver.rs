@@ -78,13 +78,10 @@ pub struct SolveSettings {
     pub whole_cuts: bool,
 }
 
-/// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the
-/// pieces, the strip of the polygon as loaded that they tile (counter-clockwise, as a node's
-/// corners), its normal, and the pieces' unshot power and area together.
+/// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the run
+/// (an index into the solver's runs) and its pieces' unshot power and area together.
 struct WholeCut {
-    pieces: std::ops::Range<usize>,
-    corners: [glam::DVec3; 4],
-    normal: glam::DVec3,
+    run: usize,
     power: Rgb,
     area: f64,
 }
@@ -740,9 +737,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let poly = &self.scene.polygons[shooter.polygon];
         let mut shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
         if let Some(w) = &whole {
-            shot.corners = w.corners;
-            shot.centre = 0.25 * w.corners.iter().sum::<glam::DVec3>();
-            shot.tangent = w.corners[1] - w.corners[0];
+            let c = self.runs[w.run].corners;
+            shot.corners = c;
+            shot.centre = 0.25 * c.iter().sum::<glam::DVec3>();
+            shot.tangent = c[1] - c[0];
         }
         let node_centre = shot.centre;
         if self.settings.power_centroid {
@@ -971,7 +969,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let escaped: Rgb = std::array::from_fn(|k| escaped_fraction * a_s * db[k]);
         match &whole {
             Some(w) => {
-                for q in w.pieces.clone() {
+                for q in self.runs[w.run].pieces.clone() {
                     self.hierarchy.mark_shot_leaving(q, NodeId::ROOT, residual);
                 }
             }
@@ -1008,7 +1006,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             index: self.history.len(),
             polygon: shooter.polygon,
             level: shooter.node.level,
-            pieces: whole.as_ref().map_or(1, |w| w.pieces.len() as u32),
+            pieces: whole
+                .as_ref()
+                .map_or(1, |w| self.runs[w.run].pieces.len() as u32),
             res,
             links: self.links.len(),
             power: shooter.power,
@@ -1037,11 +1037,11 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         if !self.settings.whole_cuts || shooter.node != NodeId::ROOT || shooter.near_levels > 0 {
             return (None, 0.0);
         }
-        let run = &self.runs[self.run_of[shooter.polygon] as usize];
-        if run.pieces.len() < 2 {
+        let run = self.run_of[shooter.polygon] as usize;
+        let pieces = self.runs[run].pieces.clone();
+        if pieces.len() < 2 {
             return (None, 0.0);
         }
-        let (pieces, corners, normal) = (run.pieces.clone(), run.corners, run.normal);
         let mut power = [0.0; 3];
         let mut area = 0.0;
         let t = Instant::now();
@@ -1061,14 +1061,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         if sum * own <= 0.0 || (strong > 0.0 && sum.abs() >= strong * total) {
             return (None, pp);
         }
-        let run = WholeCut {
-            pieces,
-            corners,
-            normal,
-            power,
-            area,
-        };
-        (Some(run), pp)
+        (Some(WholeCut { run, power, area }), pp)
     }
 
     /// Where a run's unshot power lies: its pieces' power centroids
@@ -1076,7 +1069,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     fn pieces_power_centroid(&self, w: &WholeCut) -> Option<glam::DVec3> {
         let mut sum = glam::DVec3::ZERO;
         let mut weight = 0.0;
-        for q in w.pieces.clone() {
+        for q in self.runs[w.run].pieces.clone() {
             let poly = &self.scene.polygons[q];
             let power = self.hierarchy.area(q, NodeId::ROOT)
                 * self.hierarchy.unshot(q, NodeId::ROOT).iter().sum::<f64>();
@@ -1109,14 +1102,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             return;
         }
         let parts = match whole {
-            Some(w) => ShooterParts::of_pieces(
-                &self.hierarchy,
-                &self.scene.polygons,
-                w.pieces.clone(),
-                shooter.unshot,
-                &w.corners,
-                w.normal,
-            ),
+            Some(w) => {
+                let run = &self.runs[w.run];
+                ShooterParts::of_pieces(
+                    &self.hierarchy,
+                    &self.scene.polygons,
+                    run.pieces.clone(),
+                    shooter.unshot,
+                    &run.corners,
+                    run.normal,
+                )
+            }
             None => {
                 let poly = &self.scene.polygons[shooter.polygon];
                 ShooterParts::of(&self.hierarchy, poly, shooter.polygon, shooter.node)
