@@ -21,6 +21,9 @@
 #       fragment shader: the pass's cost without the analytic form factor).
 # OLD_ARGS (default empty) is added to the old binary's (a) solves: e.g. `--overshoot` for a
 # build whose best acceleration was not its default.
+# OLD_PATCH (default none) is a patch file applied to the old checkout before it is built: e.g.
+# scripts/ab/ffc47f1-stop-per-leaf.patch gives ffc47f1 today's stop (unshot power counted per
+# leaf), so that (a) stops both builds by the same count.
 # Prints every round, then the medians and new/old. Fails with one line if a revision does not
 # resolve or a build or a run fails (the build's log is kept under target/ab/).
 set -euo pipefail
@@ -31,6 +34,8 @@ until_f=${UNTIL:-0.01}
 shots=${SHOTS:-16}
 hall=${HALL:-0}
 read -r -a old_args <<<"${OLD_ARGS:-}"
+old_patch=${OLD_PATCH:-}
+[[ -n $old_patch ]] && old_patch=$(realpath "$old_patch")
 ab=$root/target/ab
 mkdir -p "$ab"
 
@@ -58,6 +63,9 @@ build() {
         git -C "$src" checkout --detach --quiet --force "$sha" >"$log" 2>&1 ||
             die "cannot check out $sha in $src (see $log)"
     fi
+    if [[ $role == old && -n $old_patch ]]; then
+        git -C "$src" apply "$old_patch" >>"$log" 2>&1 || die "cannot apply $old_patch to $sha (see $log)"
+    fi
     if [[ ! -d $tgt/release && -d $root/target/release ]]; then
         mkdir -p "$tgt"
         cp -a "$root/target/release" "$tgt/release"
@@ -70,6 +78,7 @@ build() {
 
 old_bin=$(build old "$old_sha")
 old_label=$(git rev-parse --short "$old_sha")
+[[ -n $old_patch ]] && old_label+=" + $(basename "$old_patch")"
 if [[ -n $new_rev ]]; then
     new_bin=$(build new "$new_sha")
     new_label=$(git rev-parse --short "$new_sha")

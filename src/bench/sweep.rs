@@ -354,12 +354,8 @@ pub fn measure(
             next += 1;
         }
         let at_checkpoint = next < checkpoints.len() && checkpoints[next] == shots;
-        // Converged once the unshot power is under `until` per leaf too: per polygon an
-        // overshoot's debts cancel the fresh power beside them (the per-leaf sum is the
-        // larger, so it is only taken once the per-polygon one is under).
-        let finished = !stepped
-            || shots >= cap
-            || (solver.unshot_fraction() <= until && solver.leaf_unshot_fraction() <= until);
+        // The solver's own stop: `until` (counted per leaf, as for every solve), or the cap.
+        let finished = !stepped || solver.done();
         let recorded = out.last().is_some_and(|k| k.shots == shots);
         if (at_checkpoint || finished) && !recorded {
             let t = Instant::now();

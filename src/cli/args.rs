@@ -65,7 +65,8 @@ pub(crate) struct SolveArgs {
     /// Stop after N shots.
     #[arg(long)]
     pub shots: Option<usize>,
-    /// Stop when unshot power falls to F times the emitted power.
+    /// Stop when the unshot power (magnitudes per leaf, so an overshoot's debts count) falls to
+    /// F times the emitted power.
     #[arg(long)]
     pub until: Option<f64>,
     #[arg(long, help = format!(

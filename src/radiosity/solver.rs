@@ -540,25 +540,36 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         })
     }
 
-    /// Unshot power over emitted power, channels summed (magnitudes per polygon, which is the
-    /// same as the plain sum without overshooting, where unshot power is never negative).
+    /// Unshot power over emitted power, channels summed: the magnitudes per polygon (the same
+    /// as the plain sum without overshooting, where unshot power is never negative), or those
+    /// per leaf where they were taken after the last shot (near a stop and after
+    /// [`Solver::finish`]), which also count an overshoot's debts beside fresh power on one
+    /// polygon. This is what `until` stops on.
     pub fn unshot_fraction(&self) -> f64 {
         if self.emitted > 0.0 {
-            self.hierarchy.unshot_power_abs() / self.emitted
+            let polygons = self.hierarchy.unshot_power_abs();
+            let leaves = self.leaf_magnitude.map_or(0.0, |m| m.iter().sum::<f64>());
+            polygons.max(leaves) / self.emitted
         } else {
             0.0
         }
     }
 
-    /// The unshot power as [`Solver::unshot_fraction`] counts it, but summed per leaf
-    /// ([`Hierarchy::leaf_unshot_magnitude`]): an overshoot's debts and the fresh power beside
-    /// them on one polygon both count. Never below [`Solver::unshot_fraction`]; O(nodes of the
-    /// polygons changed since the last call).
-    pub fn leaf_unshot_fraction(&mut self) -> f64 {
-        if self.emitted > 0.0 {
-            self.hierarchy.leaf_unshot_magnitude().iter().sum::<f64>() / self.emitted
-        } else {
-            0.0
+    /// Takes the stops' unshot magnitudes per leaf once those per polygon (cheaper, never
+    /// larger) meet the tolerance or `until`, and forgets them otherwise: both stops then count
+    /// an overshoot's debts beside the fresh power that a polygon's sum cancels.
+    fn measure_stop(&mut self) {
+        self.leaf_magnitude = None;
+        let tolerance_met = self
+            .settings
+            .tolerance()
+            .is_some_and(|tol| self.error_estimate().iter().all(|&e| e <= tol));
+        let until_met = self
+            .settings
+            .until
+            .is_some_and(|u| self.unshot_fraction() <= u);
+        if tolerance_met || until_met {
+            self.leaf_magnitude = Some(self.hierarchy.leaf_unshot_magnitude());
         }
     }
 
@@ -579,7 +590,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             }
         }
         if let Some(u) = self.settings.until {
-            if self.unshot_fraction() <= u {
+            if self.leaf_magnitude.is_some() && self.unshot_fraction() <= u {
                 return Some(StopReason::Until);
             }
         }
@@ -978,13 +989,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                     .mark_shot_leaving(shooter.polygon, shooter.node, residual);
             }
         }
-        // The stop's magnitudes per leaf, once those per polygon meet the tolerance.
-        self.leaf_magnitude = None;
-        if let Some(tol) = self.settings.tolerance() {
-            if self.error_estimate().iter().all(|&e| e <= tol) {
-                self.leaf_magnitude = Some(self.hierarchy.leaf_unshot_magnitude());
-            }
-        }
+        self.measure_stop();
         let update_s = t.elapsed().as_secs_f64();
         self.times.update += update_s;
         self.times.total += start.elapsed().as_secs_f64();
@@ -1251,6 +1256,7 @@ impl<H: Hemicube> Solver<'_, H> {
         self.times = state.times;
         self.left_out = state.left_out;
         self.history = state.history;
+        self.measure_stop();
         Ok(())
     }
 }

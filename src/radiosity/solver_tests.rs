@@ -330,6 +330,50 @@ fn the_stop_rules_stop_when_they_say() {
 }
 
 #[test]
+fn until_counts_the_debts_that_a_polygon_sum_cancels() {
+    // Overshooting, depth 1: a shot from quadrant i (x + 2 y) lands on the other square's
+    // quadrant i + 1 (mod 4), so the debt an overshoot leaves on quadrant i of a square and
+    // the fresh power that reaches it two shots later, on quadrant i + 2, sit apart and
+    // cancel only in the polygon's sum. `until` stops only once the magnitudes per leaf are
+    // under it, which this scene reaches after the per-polygon count.
+    let scene = facing_squares([0.5; 3], [1.0; 3], [0.5; 3]);
+    let mut s = settings(&scene, 0.5);
+    s.accel = Acceleration::Overshoot;
+    // Early, while fresh power and debts both remain (later only debts are left).
+    let until = 0.125;
+    s.until = Some(until);
+    let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
+        let mut g = Grid::new(shot.res);
+        let i = (shot.node.level > 0)
+            .then(|| shot.node.x + 2 * shot.node.y + 1)
+            .unwrap_or(0)
+            % 4;
+        g.fill_all(pixel(1 - shot.polygon, NodeId::new(1, i % 2, i / 2), 1.0));
+        g
+    });
+    let (mut solver, _) = make_solver(&scene, s, fake);
+    let mut polygon_first = None;
+    while !solver.done() {
+        solver.step().unwrap().unwrap();
+        let per_polygon = solver.hierarchy.unshot_power_abs() / solver.emitted;
+        if per_polygon <= until && polygon_first.is_none() {
+            polygon_first = Some(solver.history.len());
+        }
+        assert!(solver.history.len() < 1000);
+    }
+    assert_eq!(solver.stop_reason(), Some(StopReason::Until));
+    let per_leaf = solver.hierarchy.leaf_unshot_magnitude().iter().sum::<f64>() / solver.emitted;
+    assert!(per_leaf <= until, "{per_leaf}");
+    assert!(close(solver.unshot_fraction(), per_leaf, 1e-12));
+    let first = polygon_first.unwrap();
+    assert!(
+        first < solver.history.len(),
+        "per polygon first at {first}, stopped at {}",
+        solver.history.len()
+    );
+}
+
+#[test]
 fn greedy_choice_shoots_the_highest_unshot_power_first() {
     // Three emitters, all black: power A E (channels summed) is 3 for the unit square, 1.5 for
     // the small bright one (the highest radiosity, E = 2) and 6 for the large dim one.
