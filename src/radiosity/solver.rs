@@ -700,10 +700,26 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // given, if that is lower).
         let floor =
             (f64::from(min_res) * share.sqrt()).max(f64::from(Self::STIFF_FLOOR.min(min_res)));
-        let r = f64::from(max_res) * (power / reference * share).sqrt();
+        let r = f64::from(max_res) * (power / reference * share).sqrt() * self.split_factor();
         let r = r.clamp(floor, f64::from(max_res));
         let even = |r: f64| (r / 2.0).round() as u32 * 2;
         even(r).clamp(even(floor), max_res)
+    }
+
+    /// How many times finer than the default the shooters are split (`diagonal / 16` over
+    /// `--shooter-size`, at least 1; 1 for a shooter size of 0): [`Solver::resolution`]
+    /// scales its `R` by it, so splitting the same power into smaller shots keeps the
+    /// resolution the power rule gives a shooter of the default size there, instead of
+    /// coarsening every shot but the first (whose power, a light's strongest node, does not
+    /// follow the shooter size). Coarser shooters keep the plain rule: their shots carry more
+    /// power, which raises their resolution already.
+    fn split_factor(&self) -> f64 {
+        let size = self.settings.hierarchy.shooter_size;
+        if size > 0.0 {
+            (self.scene.diagonal() / HierarchySettings::SHOOTERS_PER_DIAGONAL / size).max(1.0)
+        } else {
+            1.0
+        }
     }
 
     /// The lowest resolution a stiff scene's floor falls to.

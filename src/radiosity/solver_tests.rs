@@ -374,6 +374,38 @@ fn until_counts_the_debts_that_a_polygon_sum_cancels() {
 }
 
 #[test]
+fn resolution_follows_power_and_a_finer_split_does_not_coarsen_it() {
+    // R = R_max sqrt(P / P_1 * share) * split, clamped to [min, max]: the emitter's shot at
+    // R_max, the receiver's with a quarter of its power (rho 1/4, F = 1, equal areas; mu =
+    // 1/4, so share = 1) at half of it; shooters split twice as fine as the default double
+    // that, twice as coarse leave it.
+    let scene = facing_squares([0.25; 3], [1.0; 3], [0.25; 3]);
+    let default_size = scene.diagonal() / HierarchySettings::SHOOTERS_PER_DIAGONAL;
+    for (size, expected) in [
+        (default_size, 32),
+        (0.5 * default_size, 64),
+        (2.0 * default_size, 32),
+        (0.25 * default_size, 64),
+    ] {
+        let mut s = settings(&scene, 2.0);
+        s.hierarchy.shooter_size = size;
+        s.max_res = 64;
+        s.min_res = 8;
+        let fake = FakeHemicube::from_fn(64, |shot: &Shot| {
+            let mut g = Grid::new(shot.res);
+            g.fill_all(pixel(1 - shot.polygon, NodeId::ROOT, 1.0));
+            g
+        });
+        let (mut solver, log) = make_solver(&scene, s, fake);
+        solver.step().unwrap().unwrap();
+        solver.step().unwrap().unwrap();
+        let res: Vec<u32> = solver.history.iter().map(|r| r.res).collect();
+        assert_eq!(res, vec![64, expected], "shooter size {size}");
+        assert_eq!(log.len(), 2);
+    }
+}
+
+#[test]
 fn greedy_choice_shoots_the_highest_unshot_power_first() {
     // Three emitters, all black: power A E (channels summed) is 3 for the unit square, 1.5 for
     // the small bright one (the highest radiosity, E = 2) and 6 for the large dim one.
