@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The Cornell box three ways, 256 x 256 each, into docs/: our default solve
 # (cornell-ours.png), the CPU reference through the same renderer (cornell-reference.png: the
-# default, path-traced at level 4 with 16,384 paths per patch, noise about 1.0 % RMS over the
-# lit patches) and the false-colour relative difference between them
+# default, path-traced at level 4 with 16,384 paths per patch and more until its noise over the
+# lit patches is at most 0.5 %) and the false-colour relative difference between them
 # (cornell-difference.png: red where ours is brighter, blue where darker, full colour at 20 %,
 # grey where the reference is dark and the measure does not count; the bar below runs from
 # -20 % to +20 %). Prints the RMS relative difference over the lit patches, the figure the

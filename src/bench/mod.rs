@@ -53,7 +53,7 @@ pub use error::{lit_error, patch_errors, solution_error, LitError, PatchError, L
 pub use plot::svg;
 pub use sweep::{
     acos_name, measure, powers_of_two, run, BenchSettings, Config, QUICK_REFERENCE_PATHS,
-    REFERENCE_PATCH_BUDGET, REFERENCE_PATHS,
+    REFERENCE_NOISE, REFERENCE_PATCH_BUDGET, REFERENCE_PATHS,
 };
 pub use tables::{
     comparisons, csv, csv_field, markdown, pareto_front, pareto_table, reference_line, CSV_HEADER,

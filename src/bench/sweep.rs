@@ -23,6 +23,9 @@ use std::time::Instant;
 pub const REFERENCE_PATHS: u32 = 16_384;
 /// The same for `--quick`.
 pub const QUICK_REFERENCE_PATHS: u32 = 4096;
+/// The default reference's noise target over the lit patches (not for `--quick`): more paths
+/// where `REFERENCE_PATHS` leave more (the Cornell box: about 4.5 times as many).
+pub const REFERENCE_NOISE: f64 = 0.005;
 
 /// The default reference keeps at most this many patches (form factors cost `patches^2`).
 pub const REFERENCE_PATCH_BUDGET: usize = 4096;
@@ -211,6 +214,7 @@ impl BenchSettings {
             } else {
                 REFERENCE_PATHS
             },
+            noise: if quick { 0.0 } else { REFERENCE_NOISE },
             ..ReferenceSettings::default()
         }
     }

@@ -29,6 +29,10 @@ pub(crate) struct BenchArgs {
         "The reference is path-traced with N paths per patch (no discretisation error; its own error estimate is its noise); 0: the patch solve instead [default: {}, quick {}]",
         miprad::bench::REFERENCE_PATHS, miprad::bench::QUICK_REFERENCE_PATHS))]
     pub reference_paths: Option<u32>,
+    #[arg(long, value_name = "F", help = format!(
+        "With a path-traced reference: trace more paths than --reference-paths (in further rounds, up to {}x) while its RMS noise over the lit patches is above F; 0: --reference-paths only [default: {}, quick 0]",
+        miprad::reference::path::MAX_PATH_SCALE, miprad::bench::REFERENCE_NOISE))]
+    pub reference_noise: Option<f64>,
     /// With --reference-paths 0: reference visibility rays per patch pair, two independent sets
     /// of half each (default 256, quick 128).
     #[arg(long)]
@@ -90,6 +94,9 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     }
     if let Some(n) = args.reference_paths {
         settings.reference.paths = n;
+    }
+    if let Some(f) = args.reference_noise {
+        settings.reference.noise = f;
     }
     if let Some(n) = args.max_shots {
         settings.checkpoints = bench::powers_of_two(n);

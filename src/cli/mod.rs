@@ -88,6 +88,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::ReferenceLevel => "--reference-level",
         Setting::ReferenceRays => "--reference-rays",
         Setting::ReferencePaths => "--reference-paths",
+        Setting::ReferenceNoise => "--reference-noise",
         Setting::BenchMaxShots => "--max-shots",
         Setting::BudgetRepeats => "--repeats",
         Setting::DifferenceScale => "--difference-scale",

@@ -162,6 +162,10 @@ pub(crate) struct ReferenceArgs {
         "The reference is path-traced: every patch the mean of N Monte Carlo paths from points uniform over it, with no discretisation error; its own error estimate is its noise, which the printed differences also hold (taken out in quadrature where printed so). 0: the patch solve instead (--reference-rays, --reference-points) [default: {}, as the bench's]",
         miprad::bench::REFERENCE_PATHS))]
     pub reference_paths: Option<u32>,
+    #[arg(long, value_name = "F", requires = "uses_reference", help = format!(
+        "With a path-traced reference: trace more paths than --reference-paths (in further rounds, up to {}x) while its RMS noise over the lit patches is above F; 0: --reference-paths only [default: {}, as the bench's]",
+        miprad::reference::path::MAX_PATH_SCALE, miprad::bench::REFERENCE_NOISE))]
+    pub reference_noise: Option<f64>,
     /// Where the reference is cached (default: the output image's directory).
     #[arg(long, value_name = "DIR", requires = "uses_reference")]
     pub cache: Option<PathBuf>,
@@ -182,6 +186,9 @@ impl ReferenceArgs {
         }
         if let Some(n) = self.reference_paths {
             s.paths = n;
+        }
+        if let Some(f) = self.reference_noise {
+            s.noise = f;
         }
         s
     }

@@ -98,6 +98,11 @@ pub struct ReferenceSettings {
     /// no discretisation error (`rays`, `tolerance` and `receiver_points` do not apply).
     #[serde(default)]
     pub paths: u32,
+    /// Path-traced: once `paths` are traced, more (in further independent rounds, up to
+    /// [`path::MAX_PATH_SCALE`] times `paths` in all) while the RMS noise over the lit patches
+    /// is above this (0: `paths` only).
+    #[serde(default)]
+    pub noise: f64,
     /// Worker threads for the form factors; 0 = all cores. Not part of the cache key: the
     /// result does not depend on it.
     pub threads: usize,
@@ -116,6 +121,7 @@ impl Default for ReferenceSettings {
             seed: 1,
             receiver_points: 1,
             paths: 0,
+            noise: 0.0,
             threads: 0,
         }
     }
@@ -124,7 +130,14 @@ impl Default for ReferenceSettings {
 impl ReferenceSettings {
     /// What the reference is, in a few words: its level and method.
     pub fn describe(&self) -> String {
-        if self.paths > 0 {
+        if self.paths > 0 && self.noise > 0.0 {
+            format!(
+                "level {}, path-traced with {} paths per patch or more, to a lit noise of at most {} %",
+                self.level,
+                self.paths,
+                self.noise * 100.0
+            )
+        } else if self.paths > 0 {
             format!(
                 "level {}, path-traced with {} paths per patch",
                 self.level, self.paths
@@ -614,6 +627,12 @@ fn validate(scene: &Scene, s: &ReferenceSettings) -> Result<()> {
             "1 path per patch gives no noise estimate: 0 (the patch solve) or at least 2",
         ));
     }
+    if !(s.noise.is_finite() && (0.0..1.0).contains(&s.noise)) {
+        return Err(Error::setting(
+            Setting::ReferenceNoise,
+            format!("{} is not in [0, 1) (0: the paths given only)", s.noise),
+        ));
+    }
     if s.rays < 2 {
         return Err(Error::setting(
             Setting::ReferenceRays,
@@ -666,6 +685,10 @@ pub fn cache_key(scene: &Scene, s: &ReferenceSettings) -> u64 {
     if s.paths != 0 {
         h.bytes(b"paths");
         h.u64(u64::from(s.paths));
+        if s.noise != 0.0 {
+            h.bytes(b"noise");
+            h.f64(s.noise);
+        }
     }
     h.u64(scene.polygons.len() as u64);
     for p in &scene.polygons {

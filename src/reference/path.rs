@@ -661,6 +661,50 @@ fn allocate(
         .collect()
 }
 
+/// The most paths a noise target ([`ReferenceSettings::noise`]) may trace, as a multiple of
+/// `paths`: the Cornell box at level 4 needs about 4.5 for 0.5 % from 16,384 paths.
+pub const MAX_PATH_SCALE: f64 = 16.0;
+
+/// A further round's paths are those the noise says are missing times this, so that one round
+/// usually reaches the target (the noise estimate is itself noisy).
+const NOISE_MARGIN: f64 = 1.1;
+
+/// The own error of per-patch means and standard errors `(mean, se, _)` in patch order: per
+/// patch the channel-averaged relative standard error, floored as `compare` floors; the
+/// area-weighted RMS over all patches and over the lit ones.
+fn own_noise<T>(results: &[(Rgb, [f64; 3], T)], area: &impl Fn(usize) -> f64) -> OwnError {
+    let mean3 = |b: &Rgb| (b[0] + b[1] + b[2]) / 3.0;
+    let total_area: f64 = (0..results.len()).map(area).sum();
+    let weighted: f64 = (0..results.len())
+        .map(|j| area(j) * mean3(&results[j].0))
+        .sum();
+    let (floor, threshold) = super::floor_and_lit_threshold(total_area, weighted);
+    let mut sums = [[0.0f64; 2]; 2];
+    for (j, (mean, se, _)) in results.iter().enumerate() {
+        let e = (0..3).map(|k| se[k] / mean[k].max(floor)).sum::<f64>() / 3.0;
+        let a = area(j);
+        for (which, acc) in sums.iter_mut().enumerate() {
+            if which == 1 && mean3(mean) < threshold {
+                continue;
+            }
+            acc[0] += a;
+            acc[1] += a * e * e;
+        }
+    }
+    let parts = |[a, e2]: [f64; 2]| {
+        let visibility = if a > 0.0 { (e2 / a).sqrt() } else { 0.0 };
+        ErrorParts {
+            visibility,
+            quadrature: 0.0,
+            total: visibility,
+        }
+    };
+    OwnError {
+        all: parts(sums[0]),
+        lit: parts(sums[1]),
+    }
+}
+
 /// A reference computed by path tracing: every patch of `s.level` valued by the mean of paths
 /// from points uniform over its area, `s.paths` a patch on average, shared out by a pilot's
 /// spread (`allocate`), in [`replicas`] independent sets, each set's first pairs of uniform
@@ -709,55 +753,59 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
         (sum, sq)
     };
     let paths = allocate(s.paths, jobs, threads, &area, |job, m| trace_set(job, m, 0));
-    // Per patch: mean per channel and standard error of the mean per channel, from
-    // independent sets (keys 1 and up) whose spread gives the mean's standard error.
-    let results = parallel(jobs, threads, |job| {
-        let (sets, m) = replicas(paths[job]);
-        let means: Vec<Rgb> = (1..=sets as u64)
-            .map(|r| trace_set(job, m, r).0.map(|v| v / m as f64))
+    // One round: per patch, mean per channel and standard error of the mean per channel, from
+    // independent sets (keys `first` and up) whose spread gives the mean's standard error,
+    // and the paths traced.
+    let round = |paths: &[u32], first: u64| {
+        parallel(jobs, threads, |job| {
+            let (sets, m) = replicas(paths[job]);
+            let means: Vec<Rgb> = (first..first + sets as u64)
+                .map(|r| trace_set(job, m, r).0.map(|v| v / m as f64))
+                .collect();
+            let rf = sets as f64;
+            let mean: Rgb = std::array::from_fn(|k| means.iter().map(|b| b[k]).sum::<f64>() / rf);
+            let se: [f64; 3] = std::array::from_fn(|k| {
+                let var = means.iter().map(|b| (b[k] - mean[k]).powi(2)).sum::<f64>() / (rf - 1.0);
+                (var / rf).sqrt()
+            });
+            (mean, se, sets * m)
+        })
+    };
+    let mut results = round(&paths, 1);
+    let mut own_error = own_noise(&results, &area);
+    // Further rounds while the lit noise is above the target: each an independent estimate
+    // with the first round's shares scaled by what the noise says is missing (the noise
+    // falls as one over the root of the paths), pooled with the rounds before weighted by
+    // paths, which keeps the mean unbiased (the weights depend on no path's value).
+    let mut scale = 1.0;
+    let mut next_key = 1 + REPLICAS as u64;
+    while s.noise > 0.0 && own_error.lit.total > s.noise && scale < MAX_PATH_SCALE {
+        let want =
+            ((own_error.lit.total / s.noise).powi(2) * NOISE_MARGIN * scale).min(MAX_PATH_SCALE);
+        let more: Vec<u32> = paths
+            .iter()
+            .map(|&n| {
+                ((want - scale) * f64::from(n))
+                    .ceil()
+                    .clamp(2.0, f64::from(u32::MAX)) as u32
+            })
             .collect();
-        let rf = sets as f64;
-        let mean: Rgb = std::array::from_fn(|k| means.iter().map(|b| b[k]).sum::<f64>() / rf);
-        let se: [f64; 3] = std::array::from_fn(|k| {
-            let var = means.iter().map(|b| (b[k] - mean[k]).powi(2)).sum::<f64>() / (rf - 1.0);
-            (var / rf).sqrt()
-        });
-        (mean, se, sets * m)
-    });
+        let extra = round(&more, next_key);
+        next_key += REPLICAS as u64;
+        for (r, e) in results.iter_mut().zip(extra) {
+            let (n1, n2) = (r.2 as f64, e.2 as f64);
+            let n = n1 + n2;
+            r.0 = std::array::from_fn(|k| (n1 * r.0[k] + n2 * e.0[k]) / n);
+            r.1 =
+                std::array::from_fn(|k| ((n1 * r.1[k]).powi(2) + (n2 * e.1[k]).powi(2)).sqrt() / n);
+            r.2 += e.2;
+        }
+        scale = want;
+        own_error = own_noise(&results, &area);
+    }
     let traced: usize = results.iter().map(|r| r.2).sum::<usize>() + pilot_paths(s.paths) * jobs;
     let results: Vec<(Rgb, [f64; 3])> = results.into_iter().map(|(m, se, _)| (m, se)).collect();
     let trace_time_s = t0.elapsed().as_secs_f64();
-
-    // The own error: per patch the channel-averaged relative standard error, floored as
-    // `compare` floors; over all patches and the lit ones.
-    let mean3 = |b: &Rgb| (b[0] + b[1] + b[2]) / 3.0;
-    let total_area: f64 = (0..jobs).map(area).sum();
-    let weighted: f64 = (0..jobs).map(|j| area(j) * mean3(&results[j].0)).sum();
-    let (floor, threshold) = super::floor_and_lit_threshold(total_area, weighted);
-    let mut sums = [[0.0f64; 2]; 2];
-    for (j, (mean, se)) in results.iter().enumerate() {
-        let e = (0..3).map(|k| se[k] / mean[k].max(floor)).sum::<f64>() / 3.0;
-        let a = area(j);
-        for (which, acc) in sums.iter_mut().enumerate() {
-            if which == 1 && mean3(mean) < threshold {
-                continue;
-            }
-            acc[0] += a;
-            acc[1] += a * e * e;
-        }
-    }
-    let parts = |[a, e2]: [f64; 2]| {
-        let visibility = if a > 0.0 { (e2 / a).sqrt() } else { 0.0 };
-        ErrorParts {
-            visibility,
-            quadrature: 0.0,
-            total: visibility,
-        }
-    };
-    let own_error = OwnError {
-        all: parts(sums[0]),
-        lit: parts(sums[1]),
-    };
     Reference {
         level: s.level,
         radiosity: results

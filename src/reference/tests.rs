@@ -851,6 +851,43 @@ fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
     assert!((0.7..=1.3).contains(&ratio), "actual / estimate {ratio}");
 }
 
+/// A noise target: the rounds it adds reach it, and the pooled estimate stays honest against
+/// the exact reference (the same 0.7-1.3 as above), with more paths traced than without it
+/// and no more than the cap allows.
+#[test]
+fn path_traced_reference_noise_target_is_met_and_its_estimate_stays_honest() {
+    let s = scene(parallel(0.7));
+    let exact = solve(
+        &s,
+        &ReferenceSettings {
+            receiver_points: 4,
+            ..settings(3, 2)
+        },
+    )
+    .unwrap();
+    let plain = solve(&s, &path_traced(3, 512, 7)).unwrap();
+    let target = 0.5 * plain.own_error.lit.total;
+    let traced = solve(
+        &s,
+        &ReferenceSettings {
+            noise: target,
+            ..path_traced(3, 512, 7)
+        },
+    )
+    .unwrap();
+    let estimate = traced.own_error.lit.total;
+    assert!(estimate <= target, "{estimate} > {target}");
+    let (actual, _) = lit_difference(&s, &exact, &traced);
+    eprintln!("noise target {target:.3e}: actual {actual:.3e}, estimate {estimate:.3e}");
+    let ratio = actual / estimate;
+    assert!((0.7..=1.3).contains(&ratio), "actual / estimate {ratio}");
+    let (n0, n1) = (plain.stats.rays_cast as f64, traced.stats.rays_cast as f64);
+    assert!(
+        n1 > 3.0 * n0 && n1 <= path::MAX_PATH_SCALE * n0,
+        "{n0} -> {n1}"
+    );
+}
+
 /// With occlusion (contact lines, shadows) there is no exact patch value, but two path-traced
 /// references of different seeds differ by their two noises in quadrature: the RMS of their
 /// difference over `sqrt(e_a^2 + e_b^2)` is near 1. Over 300-odd patches, 0.75 to 1.35: the
