@@ -433,6 +433,8 @@ pub struct Solver<'s, H: Hemicube> {
     reference_power: Option<f64>,
     /// The unshot magnitudes per leaf after the last shot, when taken ([`Solver::error_estimate`]).
     leaf_magnitude: Option<Rgb>,
+    /// [`Solver::split_factor`] of the scene and settings (the scene's diagonal is O(polygons)).
+    split_factor: f64,
     emitted: f64,
     /// Area-weighted mean reflectance and total area, for the ambient estimate.
     mean_reflectance: Rgb,
@@ -504,6 +506,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         }
         let mut hierarchy = hierarchy;
         hierarchy.set_shooter_groups(settings.whole_cuts.then(|| run_of.clone()))?;
+        let split_factor = Self::split_factor(scene, &settings);
         let mut decoder = Decoder::new(&hierarchy)?;
         decoder.set_acos(settings.acos);
         decoder.set_gaps(settings.closure);
@@ -532,6 +535,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             history: Vec::new(),
             left_out: LeftOutCounts::default(),
             plane_eps: 1e-7 * scene.diagonal(),
+            split_factor,
             vertices_total: unit_vertices.iter().sum(),
             unit_of,
             unit_vertices,
@@ -700,7 +704,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // given, if that is lower).
         let floor =
             (f64::from(min_res) * share.sqrt()).max(f64::from(Self::STIFF_FLOOR.min(min_res)));
-        let r = f64::from(max_res) * (power / reference * share).sqrt() * self.split_factor();
+        let r = f64::from(max_res) * (power / reference * share).sqrt() * self.split_factor;
         let r = r.clamp(floor, f64::from(max_res));
         let even = |r: f64| (r / 2.0).round() as u32 * 2;
         even(r).clamp(even(floor), max_res)
@@ -713,10 +717,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// coarsening every shot but the first (whose power, a light's strongest node, does not
     /// follow the shooter size). Coarser shooters keep the plain rule: their shots carry more
     /// power, which raises their resolution already.
-    fn split_factor(&self) -> f64 {
-        let size = self.settings.hierarchy.shooter_size;
+    fn split_factor(scene: &Scene, settings: &SolveSettings) -> f64 {
+        let size = settings.hierarchy.shooter_size;
         if size > 0.0 {
-            (self.scene.diagonal() / HierarchySettings::SHOOTERS_PER_DIAGONAL / size).max(1.0)
+            (scene.diagonal() / HierarchySettings::SHOOTERS_PER_DIAGONAL / size).max(1.0)
         } else {
             1.0
         }
