@@ -196,7 +196,7 @@ fn budget(
         "one solve a row".to_string()
     };
     let text = format!(
-        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), {how}, against the reference ({}); RMS over the lit patches, the same less the reference's noise, largest lit patch, RMS over all patches; order: log2 of the lit error's fall (less noise) per halving.\n\n{table}",
+        "# Error budget: {}\n\nEach knob moved alone from the defaults, every solve to unshot {} of the emitted power (at most {cap} shots), {how}, against the reference ({}); RMS over the lit patches, the same less the reference's noise, largest lit patch, RMS over all patches (where the reference is dark, against a floor of 1e-6 of its mean radiosity: any light there counts as a very large relative error, so this column is for scenes lit everywhere); order: log2 of the lit error's fall (less noise) per halving.\n\n{table}",
         scene.name, settings.until, settings.reference.describe()
     );
     print!("{table}");
