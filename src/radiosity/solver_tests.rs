@@ -344,10 +344,11 @@ fn until_counts_the_debts_that_a_polygon_sum_cancels() {
     s.until = Some(until);
     let fake = FakeHemicube::from_fn(R, |shot: &Shot| {
         let mut g = Grid::new(shot.res);
-        let i = (shot.node.level > 0)
-            .then(|| shot.node.x + 2 * shot.node.y + 1)
-            .unwrap_or(0)
-            % 4;
+        let i = if shot.node.level > 0 {
+            (shot.node.x + 2 * shot.node.y + 1) % 4
+        } else {
+            0
+        };
         g.fill_all(pixel(1 - shot.polygon, NodeId::new(1, i % 2, i / 2), 1.0));
         g
     });

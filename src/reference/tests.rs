@@ -826,13 +826,9 @@ fn path_traced(level: u8, paths: u32, seed: u64) -> ReferenceSettings {
     }
 }
 
-/// The path-traced reference's own error estimate (its noise) against its actual error on
-/// the parallel squares, where the patch solve is exact to 1e-5 (unoccluded pairs, analytic
-/// factors, 4 x 4 receiver points): the ratio is chi-distributed over 64 receiver patches
-/// (about 0.09 of spread), so 0.7 to 1.3 holds it at 3 sigma; an estimate that left out a
-/// factor of 2 (or a stream shared between patches) fails.
-#[test]
-fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
+/// The parallel squares and their patch-solve reference, exact to 1e-5 there (unoccluded
+/// pairs, analytic factors, 4 x 4 receiver points).
+fn parallel_squares_exact() -> (Scene, Reference) {
     let s = scene(parallel(0.7));
     let exact = solve(
         &s,
@@ -842,6 +838,17 @@ fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
         },
     )
     .unwrap();
+    (s, exact)
+}
+
+/// The path-traced reference's own error estimate (its noise) against its actual error on
+/// the parallel squares, where the patch solve is exact to 1e-5 (unoccluded pairs, analytic
+/// factors, 4 x 4 receiver points): the ratio is chi-distributed over 64 receiver patches
+/// (about 0.09 of spread), so 0.7 to 1.3 holds it at 3 sigma; an estimate that left out a
+/// factor of 2 (or a stream shared between patches) fails.
+#[test]
+fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
+    let (s, exact) = parallel_squares_exact();
     let traced = solve(&s, &path_traced(3, 2048, 5)).unwrap();
     let (actual, _) = lit_difference(&s, &exact, &traced);
     let estimate = traced.own_error.lit.total;
@@ -856,15 +863,7 @@ fn path_traced_reference_noise_estimate_is_honest_against_an_exact_one() {
 /// and no more than the cap allows.
 #[test]
 fn path_traced_reference_noise_target_is_met_and_its_estimate_stays_honest() {
-    let s = scene(parallel(0.7));
-    let exact = solve(
-        &s,
-        &ReferenceSettings {
-            receiver_points: 4,
-            ..settings(3, 2)
-        },
-    )
-    .unwrap();
+    let (s, exact) = parallel_squares_exact();
     let plain = solve(&s, &path_traced(3, 512, 7)).unwrap();
     let target = 0.5 * plain.own_error.lit.total;
     let traced = solve(
