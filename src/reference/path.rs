@@ -776,7 +776,9 @@ pub fn patch_reference(scene: &Scene, s: &ReferenceSettings, threads: usize) -> 
     // Further rounds while the lit noise is above the target: each an independent estimate
     // with the first round's shares scaled by what the noise says is missing (the noise
     // falls as one over the root of the paths), pooled with the rounds before weighted by
-    // paths, which keeps the mean unbiased (the weights depend on no path's value).
+    // paths. The weights depend on no path of the round they weigh; the rounds' sizes depend
+    // on the scene-wide noise of the rounds before, in which any one patch is one of
+    // thousands, so the pooled mean is unbiased to that degree.
     let mut scale = 1.0;
     let mut next_key = 1 + REPLICAS as u64;
     while s.noise > 0.0 && own_error.lit.total > s.noise && scale < MAX_PATH_SCALE {
