@@ -33,7 +33,7 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 6;
+pub const VERSION: u32 = 7;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1 + 4;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -393,6 +393,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.f32(s.near_receiver);
     o.flag(s.whole_cuts);
     o.u8(s.refine_strong);
+    o.u32(s.batch as u32);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -461,6 +462,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         near_receiver: r.f32()?,
         whole_cuts: r.flag("whole cuts")?,
         refine_strong: r.u8()?,
+        batch: r.u32()? as usize,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;

@@ -143,6 +143,9 @@ pub(crate) struct SolveArgs {
     /// Shoot each piece of a polygon cut by --max-aspect by itself (the paper's shooters) instead of shooting the pieces together from the polygon as loaded wherever that polygon is smaller than twice the shooter size and its pieces have been picked at their roots.
     #[arg(long)]
     pub piece_shooters: bool,
+    /// Draw up to N shots together: the greedy shooters of one state on different polygons, at the first's hemicube resolution and with at least half its power, each into its own tile of one attachment in one submission, then taken in turn (1: each shot chosen after the one before it, the paper's method; on lavapipe batches are no faster, docs/results.md) [default: 1].
+    #[arg(long, value_name = "N")]
+    pub batch: Option<usize>,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -181,6 +184,9 @@ impl SolveArgs {
         }
         s.depth_prepass = !self.no_depth_prepass;
         s.whole_cuts = !self.piece_shooters;
+        if let Some(n) = self.batch {
+            s.batch = n;
+        }
         let accel = [
             self.accel.map(|a| match a {
                 AccelArg::Auto => Acceleration::Auto,

@@ -82,6 +82,7 @@ pub(crate) fn flag(setting: Setting) -> String {
         Setting::NearFraction => "--near-shooter",
         Setting::RefineLinks => "--refine-links",
         Setting::RefineStrong => "--refine-strong",
+        Setting::Batch => "--batch",
         Setting::Camera => "--camera",
         Setting::ImageSize => "--width/--height",
         Setting::Exposure => "--exposure",

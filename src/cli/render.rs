@@ -75,7 +75,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 31] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 32] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -95,6 +95,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 31] = [
     "refine_links",
     "refine_strong",
     "piece_shooters",
+    "batch",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

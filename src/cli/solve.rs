@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 23] = [
+pub(crate) const SHAPING: [&str; 24] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -40,6 +40,7 @@ pub(crate) const SHAPING: [&str; 23] = [
     "refine_links",
     "refine_strong",
     "piece_shooters",
+    "batch",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

@@ -140,6 +140,8 @@ pub struct FakeHemicube<'a> {
     source: Source<'a>,
     current: Option<Grid>,
     log: RequestLog,
+    /// What [`Hemicube::batch_capacity`] reports (1 unless [`FakeHemicube::with_batch`]).
+    batch: usize,
 }
 
 impl<'a> FakeHemicube<'a> {
@@ -150,6 +152,7 @@ impl<'a> FakeHemicube<'a> {
             source: Source::Closure(Box::new(make)),
             current: None,
             log: RequestLog::default(),
+            batch: 1,
         }
     }
 
@@ -160,7 +163,15 @@ impl<'a> FakeHemicube<'a> {
             source: Source::Queue(grids.into_iter().collect()),
             current: None,
             log: RequestLog::default(),
+            batch: 1,
         }
+    }
+
+    /// Reports a batch capacity of `n` shots at every resolution, so the solver batches its
+    /// shots ([`Hemicube::render_batch`]'s default renders them one after another, in order).
+    pub fn with_batch(mut self, n: usize) -> FakeHemicube<'a> {
+        self.batch = n;
+        self
     }
 
     /// The log of requests, to keep after the fake is moved into a solver.
@@ -200,6 +211,10 @@ impl Hemicube for FakeHemicube<'_> {
 
     fn max_res(&self) -> u32 {
         self.max_res
+    }
+
+    fn batch_capacity(&self, _res: u32) -> usize {
+        self.batch
     }
 }
 

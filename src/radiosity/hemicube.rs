@@ -100,6 +100,34 @@ pub trait Hemicube {
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>>;
     /// Largest resolution this hemicube can render.
     fn max_res(&self) -> u32;
+    /// How many shots at resolution `res` one [`Hemicube::render_batch`] takes.
+    fn batch_capacity(&self, _res: u32) -> usize {
+        1
+    }
+    /// Renders `shots`, all at one resolution and at most [`Hemicube::batch_capacity`] of them,
+    /// each with its culling (`None`: every polygon), and appends their pixels to `out` one
+    /// shot after another, each exactly what [`Hemicube::render_culled`] (or
+    /// [`Hemicube::render`]) returns for it alone. Returns the timing of the whole batch. This
+    /// default renders them one at a time; a backend that can draw several hemicubes into one
+    /// attachment and submission does that instead.
+    fn render_batch(
+        &mut self,
+        shots: &[(Shot, Option<Culling>)],
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<RenderTiming> {
+        let mut timing = RenderTiming::default();
+        for (shot, culling) in shots {
+            let r = match culling {
+                Some(c) => self.render_culled(shot, c)?,
+                None => self.render(shot)?,
+            };
+            out.extend_from_slice(r.pixels);
+            timing.raster_s += r.timing.raster_s;
+            timing.readback_s += r.timing.readback_s;
+            timing.wait_s += r.timing.wait_s;
+        }
+        Ok(timing)
+    }
 }
 
 /// Number of pixels in a `3R x R` hemicube image.

@@ -752,15 +752,16 @@ impl Hierarchy {
 
     /// The polygon `choose_shooter` starts from and the scene's unshot power magnitude: the
     /// polygon (or, with groups, the group's polygon) with the highest priority.
-    fn rank_polygons(&self) -> (Option<(usize, f64)>, f64) {
+    fn rank_polygons(&self, excluded: &[bool]) -> (Option<(usize, f64)>, f64) {
         let mut total = 0.0;
         let mut best: Option<(usize, f64)> = None;
+        let out = |p: usize| excluded.get(p).copied().unwrap_or(false);
         let Some(groups) = &self.shooter_groups else {
             for (p, &u) in self.unshot_power.iter().enumerate() {
                 let s = sum3(u);
                 total += s.abs();
                 let score = priority(s);
-                if score > best.map_or(0.0, |b| b.1) {
+                if !out(p) && score > best.map_or(0.0, |b| b.1) {
                     best = Some((p, score));
                 }
             }
@@ -774,14 +775,16 @@ impl Hierarchy {
             while q < n && groups[q] == groups[p] {
                 let s = sum3(self.unshot_power[q]);
                 total += s.abs();
-                sum += s;
-                if priority(s) > top.1 {
-                    top = (q, priority(s));
+                if !out(q) {
+                    sum += s;
+                    if priority(s) > top.1 {
+                        top = (q, priority(s));
+                    }
                 }
                 q += 1;
             }
             let score = priority(sum);
-            if score > best.map_or(0.0, |b| b.1) {
+            if top.1 > f64::NEG_INFINITY && score > best.map_or(0.0, |b| b.1) {
                 best = Some((top.0, score));
             }
             p = q;
@@ -797,11 +800,18 @@ impl Hierarchy {
     /// to shoot.
     /// O(polygons + depth), plus the push-pull when the polygon is dirty.
     pub fn choose_shooter(&mut self) -> Option<Shooter> {
+        self.choose_shooter_excluding(&[])
+    }
+
+    /// As [`Hierarchy::choose_shooter`], passing over the polygons `p` with `excluded[p]` (a
+    /// batch's shooters already chosen; shorter than the polygons: the rest are not excluded).
+    /// The scene's unshot power the thresholds scale with still counts them.
+    pub fn choose_shooter_excluding(&mut self, excluded: &[bool]) -> Option<Shooter> {
         // With overshooting, unshot power can be negative and must be shot too, but later:
         // a face that just overshot holds the largest negative residual, and shooting it at
         // once would cancel the overshoot exactly. Negative power is ranked at
         // NEGATIVE_PRIORITY of its magnitude, so positive arrivals cancel most of it first.
-        let (best, total) = self.rank_polygons();
+        let (best, total) = self.rank_polygons(excluded);
         let (p, _) = best?;
         if total.is_nan() || total <= 0.0 {
             return None;

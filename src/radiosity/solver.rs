@@ -7,7 +7,7 @@ use crate::error::{Error, Result, Setting};
 use crate::radiosity::cull::Culling;
 use crate::radiosity::decode::{DecodeStats, Decoder, Link, Variant};
 use crate::radiosity::formfactor::AcosMode;
-use crate::radiosity::hemicube::{Hemicube, Shot};
+use crate::radiosity::hemicube::{pixel_count, Hemicube, Readback, RenderTiming, Shot};
 use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings, Shooter};
 use crate::radiosity::node::NodeId;
 use crate::radiosity::spread::{self, ShooterParts};
@@ -76,6 +76,11 @@ pub struct SolveSettings {
     /// size (the side of the largest square root that is shot whole), else the fewest equal
     /// runs that are. One shot instead of one per piece. Off shoots each piece by itself.
     pub whole_cuts: bool,
+    /// Shots drawn together, at most: up to this many greedy shooters of one state, on
+    /// different polygons and at one resolution, drawn into the tiles of one attachment in one
+    /// submission ([`Solver::draw_batch`]), then taken one after another. 1 draws each shot
+    /// from the state the one before it left (the paper's method).
+    pub batch: usize,
 }
 
 /// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the run
@@ -84,6 +89,31 @@ struct WholeCut {
     run: usize,
     power: Rgb,
     area: f64,
+}
+
+/// A shot chosen ([`Solver::select`]) and not yet taken ([`Solver::take`]).
+struct Pending {
+    start: Instant,
+    /// Seconds the choice took, its push-pull (`push_pull_s` of them) included.
+    select_s: f64,
+    push_pull_s: f64,
+    shooter: Shooter,
+    whole: Option<WholeCut>,
+    shot: Shot,
+    /// The shooting node's centre (the shot's centre may be its power's centroid).
+    node_centre: glam::DVec3,
+    /// Where its batch drew it; `None`: it is drawn alone when taken.
+    drawn: Option<Drawn>,
+}
+
+/// A shot drawn in a batch: its pixels' place in the solver's `batch_pixels` (the `index`-th
+/// shot's), its culling, and its shares of the batch's seconds.
+struct Drawn {
+    index: usize,
+    culling: Option<Culling>,
+    cull_s: f64,
+    render_s: f64,
+    timing: RenderTiming,
 }
 
 /// A run of adjacent polygons that may shoot together: a cut polygon's pieces `pieces`
@@ -223,8 +253,14 @@ impl SolveSettings {
             refine_links: 0,
             refine_strong: Self::DEFAULT_REFINE_STRONG,
             whole_cuts: true,
+            batch: Self::DEFAULT_BATCH,
         }
     }
+
+    /// Default [`SolveSettings::batch`].
+    pub const DEFAULT_BATCH: usize = 1;
+    /// Largest [`SolveSettings::batch`].
+    pub const MAX_BATCH: usize = 1024;
 
     /// Default [`SolveSettings::refine_strong`]: two levels. Cornell box, default stop, against
     /// the path-traced reference: lit RMS 1.82 % -> 1.71 %, the tall block's column sawtooth
@@ -314,6 +350,12 @@ impl SolveSettings {
                     ),
                 ));
             }
+        }
+        if !(1..=Self::MAX_BATCH).contains(&self.batch) {
+            return Err(Error::setting(
+                Setting::Batch,
+                format!("{} must be in [1, {}]", self.batch, Self::MAX_BATCH),
+            ));
         }
         if self.shots == Some(0) {
             return Err(Error::setting(Setting::Shots, "must be at least 1"));
@@ -465,6 +507,12 @@ pub struct Solver<'s, H: Hemicube> {
     run_of: Vec<u32>,
     /// Vertices of all units as the hemicube draws them.
     vertices_total: u64,
+    /// The shots of the last batch not yet taken, in order, and their pixels one after
+    /// another ([`Solver::draw_batch`]).
+    pending: std::collections::VecDeque<Pending>,
+    batch_pixels: Vec<[f32; 4]>,
+    /// Per polygon, whether a shooter of the batch being chosen holds it (reused).
+    excluded: Vec<bool>,
 }
 
 impl<'s, H: Hemicube> Solver<'s, H> {
@@ -541,6 +589,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             unit_vertices,
             runs,
             run_of,
+            pending: std::collections::VecDeque::new(),
+            batch_pixels: Vec::new(),
+            excluded: Vec::new(),
         })
     }
 
@@ -733,6 +784,11 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// room that sends back half of what it is shot.
     pub const MU_OPEN: f64 = 0.5;
 
+    /// A batch takes a shooter only with at least this fraction of its first shooter's
+    /// power ([`Solver::draw_batch`]): shots of one batch are chosen from the same state, so
+    /// none should be much weaker than the greedy choice would take next.
+    pub const BATCH_POWER: f64 = 0.5;
+
     /// Below this share of the hemisphere seeing a receiver, a shot from a node's power
     /// centroid is taken again from the node's centre ([`Solver::recentred_shots`]).
     pub const SEES_NOTHING: f64 = 0.01;
@@ -745,23 +801,34 @@ impl<'s, H: Hemicube> Solver<'s, H> {
 
     /// One shot; `None` when no unshot power is left.
     pub fn step(&mut self) -> Result<Option<&ShotRecord>> {
-        let start = Instant::now();
-        let pp_before = self.hierarchy.push_pull_seconds();
-        let Some(mut shooter) = self.hierarchy.choose_shooter() else {
-            self.stopped = Some(StopReason::NothingToShoot);
+        if self.pending.is_empty() && !self.draw_batch()? {
+            return Ok(None);
+        }
+        let Some(p) = self.pending.pop_front() else {
             return Ok(None);
         };
+        self.take(p)?;
+        if self.done() {
+            // The rest of the batch was drawn from a state the stop has now judged enough;
+            // its shooters were not marked, so dropping it loses nothing.
+            self.pending.clear();
+        }
+        Ok(self.history.last())
+    }
+
+    /// Chooses the next shot: the greedy shooter, passing over the polygons `excluded`
+    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution and
+    /// centre. `None`: nothing (else) to shoot.
+    fn select(&mut self, excluded: &[bool]) -> Option<Pending> {
+        let start = Instant::now();
+        let pp_before = self.hierarchy.push_pull_seconds();
+        let mut shooter = self.hierarchy.choose_shooter_excluding(excluded)?;
         let (whole, run_pp) = self.whole_cut(&shooter);
         if let Some(w) = &whole {
             shooter.unshot = std::array::from_fn(|k| w.power[k] / w.area);
             shooter.power = w.power;
             shooter.area = w.area;
         }
-        let select_s = start.elapsed().as_secs_f64();
-        let pp = self.hierarchy.push_pull_seconds() - pp_before + run_pp;
-        self.times.push_pull += pp;
-        self.times.select += select_s - pp;
-
         let res = self.resolution(
             shooter.power.iter().sum::<f64>().abs() * 4f64.powi(i32::from(shooter.near_levels)),
         );
@@ -786,44 +853,190 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 shot.centre = c;
             }
         }
+        let select_s = start.elapsed().as_secs_f64();
+        let pp = self.hierarchy.push_pull_seconds() - pp_before + run_pp;
+        self.times.push_pull += pp;
+        self.times.select += select_s - pp;
+        Some(Pending {
+            start,
+            select_s,
+            push_pull_s: pp,
+            shooter,
+            whole,
+            shot,
+            node_centre,
+            drawn: None,
+        })
+    }
+
+    /// The leave-out decisions for `shot`, counted ([`LeftOutCounts`]), or `None` with
+    /// leave-out off; and the seconds they took.
+    fn cull(&mut self, shot: &Shot) -> (Option<Culling>, f64) {
+        if !self.settings.hierarchy.leave_out {
+            return (None, 0.0);
+        }
+        let t = Instant::now();
+        let c = Culling::for_shot(self.scene, shot, self.plane_eps);
+        self.left_out.polygons_culled += c.culled as u64;
+        let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
+        self.left_out.faces_skipped += 5 - faces_drawn;
+        // The units drawn: those with a kept piece (the kept polygons are in scene order, so a
+        // unit's pieces are adjacent).
+        let mut drawn = 0u64;
+        let mut last = None;
+        for &p in &c.polygons {
+            let u = self.unit_of[p as usize];
+            if last != Some(u) {
+                drawn += self.unit_vertices[u as usize];
+                last = Some(u);
+            }
+        }
+        self.left_out.vertices_culled += (self.vertices_total - drawn) * faces_drawn;
+        if c.no_occluder && self.settings.variant.needs_occlusion() {
+            self.left_out.occlusion_passes_skipped += 1;
+        }
+        let s = t.elapsed().as_secs_f64();
+        self.left_out.cull_s += s;
+        (Some(c), s)
+    }
+
+    /// Chooses the next shots and, where more than one is taken together, draws them: the
+    /// greedy shooter, then (up to [`SolveSettings::batch`], what the hemicube's attachment
+    /// holds at its resolution, and the shots left) the next greedy shooters of the same
+    /// state on other polygons (and runs of pieces) at the same resolution with at least
+    /// [`Solver::BATCH_POWER`] of the first's power, all drawn in one submission
+    /// ([`Hemicube::render_batch`]); their pixels wait in `batch_pixels` for
+    /// [`Solver::take`]. A shot alone is drawn there. False when nothing is left to shoot.
+    fn draw_batch(&mut self) -> Result<bool> {
+        let Some(first) = self.select(&[]) else {
+            self.stopped = Some(StopReason::NothingToShoot);
+            return Ok(false);
+        };
+        let res = first.shot.res;
+        let left = self
+            .settings
+            .shot_limit()
+            .saturating_sub(self.history.len())
+            .max(1);
+        let limit = self
+            .settings
+            .batch
+            .min(self.hemicube.batch_capacity(res))
+            .min(left);
+        let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
+        let floor = Self::BATCH_POWER * strength(&first);
+        let mut batch = vec![first];
+        if limit > 1 {
+            let mut excluded = std::mem::take(&mut self.excluded);
+            excluded.clear();
+            excluded.resize(self.scene.polygons.len(), false);
+            let run = |p: usize| self.runs[self.run_of[p] as usize].pieces.clone();
+            excluded[run(batch[0].shooter.polygon)].fill(true);
+            while batch.len() < limit {
+                let Some(next) = self.select(&excluded) else {
+                    break;
+                };
+                if next.shot.res != res || strength(&next) < floor {
+                    // Its choice was made for nothing; its seconds count with the batch's.
+                    batch[0].select_s += next.select_s;
+                    break;
+                }
+                let r = self.runs[self.run_of[next.shooter.polygon] as usize].pieces.clone();
+                excluded[r].fill(true);
+                batch.push(next);
+            }
+            self.excluded = excluded;
+        }
+        if batch.len() == 1 {
+            self.pending.extend(batch);
+            return Ok(true);
+        }
+        let mut shots = Vec::with_capacity(batch.len());
+        let mut cull_s = Vec::with_capacity(batch.len());
+        for p in &batch {
+            let (c, s) = self.cull(&p.shot);
+            shots.push((p.shot.clone(), c));
+            cull_s.push(s);
+        }
+        let t = Instant::now();
+        self.batch_pixels.clear();
+        let timing = self.hemicube.render_batch(&shots, &mut self.batch_pixels)?;
+        let n = batch.len() as f64;
+        let share = RenderTiming {
+            raster_s: timing.raster_s / n,
+            readback_s: timing.readback_s / n,
+            wait_s: timing.wait_s / n,
+        };
+        let render_s = t.elapsed().as_secs_f64() / n;
+        for (k, ((mut p, (_, culling)), cull_s)) in
+            batch.into_iter().zip(shots).zip(cull_s).enumerate()
+        {
+            p.drawn = Some(Drawn {
+                index: k,
+                culling,
+                cull_s,
+                render_s,
+                timing: share,
+            });
+            self.pending.push_back(p);
+        }
+        Ok(true)
+    }
+
+    /// Takes one chosen shot: draws it unless its batch did, decodes its links, delivers its
+    /// power and marks it shot.
+    fn take(&mut self, p: Pending) -> Result<()> {
+        let Pending {
+            start,
+            select_s,
+            push_pull_s: pp,
+            shooter,
+            whole,
+            mut shot,
+            node_centre,
+            mut drawn,
+        } = p;
+        let res = shot.res;
+        // A shot of a batch was chosen and drawn with the others: its time is its own choice,
+        // its share of the batch's culling and drawing, and what it takes from here, so the
+        // shots' times add up to the solve's and its timeline spans end where it ends.
+        let resumed = Instant::now();
+        let shared = drawn.as_ref().map_or(0.0, |d| d.cull_s + d.render_s);
+        let start_s = if drawn.is_some() {
+            (resumed.duration_since(self.epoch).as_secs_f64() - select_s - shared).max(0.0)
+        } else {
+            start.duration_since(self.epoch).as_secs_f64()
+        };
         let leave_out = self.settings.hierarchy.leave_out;
         let (mut cull_s, mut render_s, mut raster_s, mut readback_s, mut decode_s) =
             (0.0, 0.0, 0.0, 0.0, 0.0);
+        let n = pixel_count(res);
         let decode = loop {
-            let cull_start = Instant::now();
-            let culling = if leave_out {
-                let t = Instant::now();
-                let c = Culling::for_shot(self.scene, &shot, self.plane_eps);
-                self.left_out.cull_s += t.elapsed().as_secs_f64();
-                self.left_out.polygons_culled += c.culled as u64;
-                let faces_drawn = c.faces().iter().filter(|&&f| f).count() as u64;
-                self.left_out.faces_skipped += 5 - faces_drawn;
-                // The units drawn: those with a kept piece (the kept polygons are in scene
-                // order, so a unit's pieces are adjacent).
-                let mut drawn = 0u64;
-                let mut last = None;
-                for &p in &c.polygons {
-                    let u = self.unit_of[p as usize];
-                    if last != Some(u) {
-                        drawn += self.unit_vertices[u as usize];
-                        last = Some(u);
-                    }
+            // The batch's drawing the first time; alone (and after a recentring) here.
+            let (culling, readback) = match drawn.take() {
+                Some(d) => {
+                    cull_s += d.cull_s;
+                    render_s += d.render_s;
+                    let pixels = &self.batch_pixels[d.index * n..(d.index + 1) * n];
+                    let readback = Readback {
+                        res,
+                        pixels,
+                        timing: d.timing,
+                    };
+                    (d.culling, readback)
                 }
-                self.left_out.vertices_culled += (self.vertices_total - drawn) * faces_drawn;
-                if c.no_occluder && self.settings.variant.needs_occlusion() {
-                    self.left_out.occlusion_passes_skipped += 1;
+                None => {
+                    let (culling, s) = self.cull(&shot);
+                    cull_s += s;
+                    let render_start = Instant::now();
+                    let readback = match &culling {
+                        Some(c) => self.hemicube.render_culled(&shot, c)?,
+                        None => self.hemicube.render(&shot)?,
+                    };
+                    render_s += render_start.elapsed().as_secs_f64();
+                    (culling, readback)
                 }
-                Some(c)
-            } else {
-                None
             };
-            cull_s += cull_start.elapsed().as_secs_f64();
-            let render_start = Instant::now();
-            let readback = match &culling {
-                Some(c) => self.hemicube.render_culled(&shot, c)?,
-                None => self.hemicube.render(&shot)?,
-            };
-            render_s += render_start.elapsed().as_secs_f64();
             raster_s += readback.timing.raster_s;
             readback_s += readback.timing.readback_s;
             self.times.raster += readback.timing.raster_s;
@@ -1012,10 +1225,10 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.measure_stop();
         let update_s = t.elapsed().as_secs_f64();
         self.times.update += update_s;
-        self.times.total += start.elapsed().as_secs_f64();
+        self.times.total += select_s + shared + resumed.elapsed().as_secs_f64();
         if let Some(trace) = &mut self.trace {
             trace.push(ShotTrace {
-                start_s: start.duration_since(self.epoch).as_secs_f64(),
+                start_s,
                 select_s,
                 push_pull_s: pp,
                 cull_s,
@@ -1046,7 +1259,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             closure_scale: scale,
         };
         self.history.push(record);
-        Ok(self.history.last())
+        Ok(())
     }
 
     /// The run of a cut polygon's pieces that `shooter` should shoot with

@@ -812,3 +812,112 @@ fn a_run_of_pieces_shoots_once_with_their_power_and_leaves_each_piece_shot() {
         assert!(close(b, 0.5 * 0.25, 1e-12), "{b}");
     }
 }
+
+/// Two facing unit squares, both emitting `(1, 2, 4)` with reflectance 1/2, drawn `batch`
+/// shots at a time by a fake that shows each shot the other square's root with form factor
+/// 1/4.
+fn two_lamps(batch: usize) -> (Solver<'static, FakeHemicube<'static>>, RequestLog) {
+    let mut lit = facing_squares([0.5; 3], [1.0, 2.0, 4.0], [0.5; 3]);
+    lit.polygons[1].emission = [1.0, 2.0, 4.0];
+    let scene: &'static Scene = Box::leak(Box::new(lit));
+    let mut s = settings(scene, 10.0);
+    s.batch = batch;
+    make_solver(scene, s, ping_pong(0.25).with_batch(batch))
+}
+
+#[test]
+fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
+    let e = [1.0, 2.0, 4.0];
+    // One at a time: 0 shoots E, square 1 gets rho E F = E / 8; 1 then shoots E + E / 8.
+    let (mut alone, alone_log) = two_lamps(1);
+    alone.step().unwrap();
+    alone.step().unwrap();
+    let p: Vec<Rgb> = alone.history.iter().map(|r| r.power).collect();
+    assert_eq!(p, vec![e, e.map(|x| x * 1.125)]);
+    // Together: both are chosen from the emission alone and each shoots E; each keeps what
+    // the other sent it, E / 8, unshot.
+    let (mut batch, batch_log) = two_lamps(2);
+    batch.step().unwrap();
+    assert_eq!(batch.history.len(), 1);
+    // The second shot was drawn with the first, before the first delivered anything.
+    assert_eq!(batch_log.len(), 2);
+    batch.step().unwrap();
+    assert_eq!(batch_log.len(), 2);
+    let p: Vec<Rgb> = batch.history.iter().map(|r| r.power).collect();
+    assert_eq!(p, vec![e, e]);
+    let polygons: Vec<usize> = batch.history.iter().map(|r| r.polygon).collect();
+    assert_eq!(polygons, vec![0, 1]);
+    batch.hierarchy.push_pull_all();
+    for q in 0..2 {
+        assert_eq!(batch.hierarchy.unshot(q, NodeId::ROOT), e.map(|x| x / 8.0));
+        assert_eq!(batch.hierarchy.radiosity(q, NodeId::ROOT), e.map(|x| x * 1.125));
+    }
+    // Each square received a quarter of what the other sent.
+    for r in &batch.history {
+        assert_eq!(r.received, r.sent.map(|x| x / 4.0));
+    }
+    // Where the shooters are the same the shots are: the first shots of both solves drew the
+    // same hemicube of the same shooter and delivered the same power.
+    let (a, b) = (&alone_log.shots()[0], &batch_log.shots()[0]);
+    assert_eq!((a.polygon, a.node, a.res, a.centre), (b.polygon, b.node, b.res, b.centre));
+    assert_eq!(alone.history[0].received, batch.history[0].received);
+}
+
+#[test]
+fn a_batch_stops_at_the_shots_asked_for_and_never_holds_a_polygon_twice() {
+    // Three lamps facing a floor (every shot sees the floor's root): shots 0 1 2 in one batch
+    // of 4 (the floor has nothing yet, far below half the first's power), then the floor.
+    let flat = |x0: f64, z: f64, up: bool, rho: f64, e: f64| {
+        let mut c = [[x0, 0., z], [x0 + 1., 0., z], [x0 + 1., 1., z], [x0, 1., z]];
+        if !up {
+            c.reverse();
+        }
+        quad(c, [rho; 3], [e; 3])
+    };
+    let scene = Scene::from_polygons(
+        "lamps",
+        vec![
+            flat(0.0, 1.0, false, 0.0, 1.0),
+            flat(2.0, 1.0, false, 0.0, 1.0),
+            flat(4.0, 1.0, false, 0.0, 0.75),
+            Polygon::new(
+                &[
+                    DVec3::new(0., 0., 0.),
+                    DVec3::new(5., 0., 0.),
+                    DVec3::new(5., 1., 0.),
+                    DVec3::new(0., 1., 0.),
+                ],
+                [0.5; 3],
+                [0.0; 3],
+                0,
+            ),
+        ],
+        vec!["o".into()],
+    );
+    let fake = || {
+        FakeHemicube::from_fn(R, |shot: &Shot| {
+            let mut g = Grid::new(shot.res);
+            g.fill_all(pixel(3, NodeId::ROOT, 0.125));
+            g
+        })
+    };
+    let mut s = settings(&scene, 10.0);
+    s.batch = 4;
+    let (mut solver, log) = make_solver(&scene, s.clone(), fake().with_batch(4));
+    solver.run(|_| {}).unwrap();
+    let polygons: Vec<usize> = solver.history.iter().map(|r| r.polygon).collect();
+    assert_eq!(&polygons[..4], &[0, 1, 2, 3]);
+    // Each lamp sent its emission, drawn from the same state; the floor then shoots what it
+    // got, rho F sum(E) = 0.5 * 0.125 * 2.75 per unit area, over its area 5.
+    let p: Vec<f64> = solver.history[..3].iter().map(|r| r.power[0]).collect();
+    assert_eq!(p, vec![1.0, 1.0, 0.75]);
+    assert_eq!(solver.history[3].power[0], 5.0 * 0.5 * 0.125 * 2.75);
+    assert!(log.len() >= 4);
+    // Two shots asked for, a batch of up to 4: exactly two taken, two drawn.
+    s.shots = Some(2);
+    let (mut solver, log) = make_solver(&scene, s, fake().with_batch(4));
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.history.len(), 2);
+    assert_eq!(log.len(), 2);
+    assert_eq!(solver.stop_reason(), Some(StopReason::Shots));
+}

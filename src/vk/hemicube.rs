@@ -105,6 +105,14 @@ struct Push {
     shooter: [[f32; 4]; 4],
 }
 
+/// One shot of a submission: its tile's top-left corner in the attachment and, per face, its
+/// index range.
+struct Tile<'a> {
+    shot: &'a Shot,
+    origin: (u32, u32),
+    ranges: [(u32, u32); 5],
+}
+
 /// Owns every Vulkan object of the pass.
 pub struct VkHemicube {
     gpu: Gpu,
@@ -375,14 +383,22 @@ impl VkHemicube {
         self.prepass.is_some() && res >= self.prepass_from
     }
 
-    /// Records one shot: per face its index range (`ranges`; with a pre-pass followed by
-    /// their reverse) or, when `indexed` is false, every vertex on every face.
-    fn record(&self, shot: &Shot, indexed: bool) -> Result<()> {
+    /// Records one submission of `tiles` (all at resolution `res`): per shot and face its
+    /// index range (with a pre-pass followed by their reverse) or, when `indexed` is false,
+    /// every vertex on every face; each shot into its tile's `3R x R` rectangle, copied to the
+    /// staging buffer one after another.
+    fn record(&self, tiles: &[Tile<'_>], res: u32, indexed: bool) -> Result<()> {
         let d = &self.gpu.device;
-        let res = shot.res;
-        let area = vk::Extent2D {
+        let tile = vk::Extent2D {
             width: 3 * res,
             height: res,
+        };
+        let (right, bottom) = tiles.iter().fold((0, 0), |(r, b), t| {
+            (r.max(t.origin.0 + 3 * res), b.max(t.origin.1 + res))
+        });
+        let area = vk::Extent2D {
+            width: right,
+            height: bottom,
         };
         let cmd = self.commands.begin()?;
         self.timer.reset(cmd);
@@ -394,6 +410,63 @@ impl VkHemicube {
                 d.cmd_bind_index_buffer(cmd, self.indices.raw, 0, vk::IndexType::UINT32);
             }
         }
+        // The pre-pass draws each list forwards; the colour draw after it the reversed copy
+        // that follows, so a depth tie goes to the triangle a single pass would keep.
+        let draws = match &self.prepass {
+            Some((depth, colour)) if self.prepass_at(res) => vec![(depth, false), (colour, true)],
+            _ => vec![(&self.pipeline, false)],
+        };
+        for t in tiles {
+            let pushes = self.pushes(t, indexed);
+            for &(pipeline, reversed) in &draws {
+                pipeline.bind(cmd);
+                for (face, push) in &pushes {
+                    let (x0, y0, w, h) = viewport(*face, res);
+                    pipeline.set_viewport(
+                        cmd,
+                        vk::Rect2D {
+                            offset: vk::Offset2D {
+                                x: (t.origin.0 + x0) as i32,
+                                y: (t.origin.1 + y0) as i32,
+                            },
+                            extent: vk::Extent2D {
+                                width: w,
+                                height: h,
+                            },
+                        },
+                    );
+                    pipeline.push(cmd, push);
+                    let (first, count) = t.ranges[*face];
+                    let first = if reversed { first + count } else { first };
+                    unsafe {
+                        if indexed {
+                            d.cmd_draw_indexed(cmd, count, 1, first, 0, 0);
+                        } else {
+                            d.cmd_draw(cmd, self.mesh.vertex_count, 1, 0, 0);
+                        }
+                    }
+                }
+            }
+        }
+        self.target.end_pass(cmd);
+        self.timer.end(cmd, SCOPE_RASTER);
+        self.timer.begin(cmd, SCOPE_COPY);
+        let origins: Vec<vk::Offset2D> = tiles
+            .iter()
+            .map(|t| vk::Offset2D {
+                x: t.origin.0 as i32,
+                y: t.origin.1 as i32,
+            })
+            .collect();
+        self.target
+            .record_readback_tiles(cmd, tile, &origins, &self.staging);
+        self.timer.end(cmd, SCOPE_COPY);
+        self.commands.end()
+    }
+
+    /// The push constants of a tile's faces that are drawn (all five when not `indexed`).
+    fn pushes(&self, t: &Tile<'_>, indexed: bool) -> Vec<(usize, Push)> {
+        let shot = t.shot;
         // The shooter's corners as offsets from its centre, computed in f64: a shooter much
         // smaller than the scene keeps its full f32 precision (its corners relative to the
         // scene centre would lose it: 3e-5 absolute in a 1e3 scene against a 1e-3 light).
@@ -408,8 +481,8 @@ impl VkHemicube {
         shooter[1][3] = centre[0];
         shooter[2][3] = centre[1];
         shooter[3][3] = centre[2];
-        let pushes: Vec<(usize, Push)> = (0..5)
-            .filter(|&face| !indexed || self.ranges[face].1 > 0)
+        (0..5)
+            .filter(|&face| !indexed || t.ranges[face].1 > 0)
             .map(|face| {
                 let m: Mat4 = face_matrix(shot, face, self.origin, self.near).as_mat4();
                 let push = Push {
@@ -418,57 +491,20 @@ impl VkHemicube {
                 };
                 (face, push)
             })
-            .collect();
-        // The pre-pass draws each list forwards; the colour draw after it the reversed copy
-        // that follows, so a depth tie goes to the triangle a single pass would keep.
-        let draws = match &self.prepass {
-            Some((depth, colour)) if self.prepass_at(res) => vec![(depth, false), (colour, true)],
-            _ => vec![(&self.pipeline, false)],
-        };
-        for (pipeline, reversed) in draws {
-            pipeline.bind(cmd);
-            for (face, push) in &pushes {
-                let (x0, y0, w, h) = viewport(*face, res);
-                pipeline.set_viewport(
-                    cmd,
-                    vk::Rect2D {
-                        offset: vk::Offset2D {
-                            x: x0 as i32,
-                            y: y0 as i32,
-                        },
-                        extent: vk::Extent2D {
-                            width: w,
-                            height: h,
-                        },
-                    },
-                );
-                pipeline.push(cmd, push);
-                let (first, count) = self.ranges[*face];
-                let first = if reversed { first + count } else { first };
-                unsafe {
-                    if indexed {
-                        d.cmd_draw_indexed(cmd, count, 1, first, 0, 0);
-                    } else {
-                        d.cmd_draw(cmd, self.mesh.vertex_count, 1, 0, 0);
-                    }
-                }
-            }
-        }
-        self.target.end_pass(cmd);
-        self.timer.end(cmd, SCOPE_RASTER);
-        self.timer.begin(cmd, SCOPE_COPY);
-        self.target.record_readback(cmd, area, &self.staging);
-        self.timer.end(cmd, SCOPE_COPY);
-        self.commands.end()
+            .collect()
     }
 
-    /// Writes the index lists: per face (`lists[face]`, `None`: not drawn) its units'
-    /// triangles, each list followed, when `reversed`, by the same triangles in reverse order
-    /// (each triangle's corners in their own order, so its provoking vertex and clipping stay
-    /// the same). Faces given the same slice share one list. The buffer grows when it must
-    /// (nothing is in flight between shots).
-    fn write_indices(&mut self, lists: [Option<&[u32]>; 5], reversed: bool) -> Result<()> {
-        let mut list: Vec<u32> = Vec::with_capacity(self.mesh.vertex_count as usize);
+    /// Appends the index lists of one shot to `list`: per face (`lists[face]`, `None`: not
+    /// drawn) its units' triangles, each list followed, when `reversed`, by the same triangles
+    /// in reverse order (each triangle's corners in their own order, so its provoking vertex
+    /// and clipping stay the same). Faces given the same slice share one list. Returns per face
+    /// the first index and the count.
+    fn append_indices(
+        &self,
+        list: &mut Vec<u32>,
+        lists: [Option<&[u32]>; 5],
+        reversed: bool,
+    ) -> [(u32, u32); 5] {
         let mut ranges = [(0u32, 0u32); 5];
         for face in 0..5 {
             let Some(units) = lists[face] else {
@@ -493,6 +529,19 @@ impl VkHemicube {
             }
             ranges[face] = (first as u32, count as u32);
         }
+        ranges
+    }
+
+    /// Writes one shot's index lists ([`VkHemicube::append_indices`]) and keeps their ranges.
+    fn write_indices(&mut self, lists: [Option<&[u32]>; 5], reversed: bool) -> Result<()> {
+        let mut list: Vec<u32> = Vec::with_capacity(self.mesh.vertex_count as usize);
+        self.ranges = self.append_indices(&mut list, lists, reversed);
+        self.upload_indices(&list)
+    }
+
+    /// Writes `list` to the index buffer, which grows when it must (nothing is in flight
+    /// between submissions).
+    fn upload_indices(&mut self, list: &[u32]) -> Result<()> {
         let bytes = 4 * list.len() as u64;
         if bytes > self.indices.size {
             self.indices = Buffer::new(
@@ -503,8 +552,34 @@ impl VkHemicube {
                 gpu_allocator::MemoryLocation::CpuToGpu,
             )?;
         }
-        self.indices.write(&list)?;
-        self.ranges = ranges;
+        self.indices.write(list)
+    }
+
+    /// The units that draw a culling's kept polygons, per face: a unit is drawn whole when
+    /// any of its pieces is kept (the others lie wholly behind the shooter's plane or outside
+    /// the face, where clipping removes them anyway). Lists are in polygon order, so a unit's
+    /// pieces are adjacent.
+    fn culled_units(&self, culling: &Culling) -> [Vec<u32>; 5] {
+        culling.face_polygons.each_ref().map(|l| {
+            let mut units: Vec<u32> = Vec::with_capacity(l.len());
+            for &p in l {
+                let u = self.unit_of[p as usize];
+                if units.last() != Some(&u) {
+                    units.push(u);
+                }
+            }
+            units
+        })
+    }
+
+    /// Checks a shot's resolution against this pass.
+    fn check_res(&self, res: u32) -> Result<()> {
+        if res < 2 || !res.is_multiple_of(2) || res > self.max_res {
+            return Err(Error::setting(
+                Setting::MaxRes,
+                format!("shot resolution {res} must be even, in [2, {}]", self.max_res),
+            ));
+        }
         Ok(())
     }
 }
@@ -521,20 +596,7 @@ impl Hemicube for VkHemicube {
     }
 
     fn render_culled(&mut self, shot: &Shot, culling: &Culling) -> Result<Readback<'_>> {
-        // The units that draw the kept polygons: a unit is drawn whole when any of its pieces
-        // is kept (the others lie wholly behind the shooter's plane or outside the face, where
-        // clipping removes them anyway). Lists are in polygon order, so a unit's pieces are
-        // adjacent.
-        let units = culling.face_polygons.each_ref().map(|l| {
-            let mut units: Vec<u32> = Vec::with_capacity(l.len());
-            for &p in l {
-                let u = self.unit_of[p as usize];
-                if units.last() != Some(&u) {
-                    units.push(u);
-                }
-            }
-            units
-        });
+        let units = self.culled_units(culling);
         let lists = units.each_ref().map(|l| (!l.is_empty()).then_some(&l[..]));
         self.write_indices(lists, self.prepass_at(shot.res))?;
         self.render_impl(shot, true)
@@ -543,20 +605,92 @@ impl Hemicube for VkHemicube {
     fn max_res(&self) -> u32 {
         self.max_res
     }
+
+    /// As many `3R x R` tiles as the `3 max_res x max_res` attachment holds: `(max_res / R)^2`.
+    fn batch_capacity(&self, res: u32) -> usize {
+        let per_row = (self.max_res / res.max(1)) as usize;
+        (per_row * per_row).max(1)
+    }
+
+    /// Every shot into its own tile of the one attachment, in one render pass, one copy and
+    /// one submission: row-major tiles `3R x R`, `max_res / R` to a row. Each tile's draws are
+    /// a single shot's (the same lists, pushes and viewports moved by the tile's origin, which
+    /// the shaders never read), so its pixels are that shot's bit for bit.
+    fn render_batch(
+        &mut self,
+        shots: &[(Shot, Option<Culling>)],
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<RenderTiming> {
+        let Some((first, _)) = shots.first() else {
+            return Ok(RenderTiming::default());
+        };
+        let res = first.res;
+        self.check_res(res)?;
+        if let Some((s, _)) = shots.iter().find(|(s, _)| s.res != res) {
+            return Err(Error::Mismatch(format!(
+                "a batch of hemicubes at R = {res} holds one at R = {}",
+                s.res
+            )));
+        }
+        let capacity = self.batch_capacity(res);
+        if shots.len() > capacity {
+            return Err(Error::Mismatch(format!(
+                "a batch of {} hemicubes at R = {res}; the attachment holds {capacity}",
+                shots.len()
+            )));
+        }
+        let reversed = self.prepass_at(res);
+        let all: Vec<u32> = (0..self.mesh.poly_vertices.len() as u32).collect();
+        let per_row = self.max_res / res;
+        let mut list: Vec<u32> = Vec::new();
+        let mut ranges = Vec::with_capacity(shots.len());
+        for (shot, culling) in shots {
+            let r = match culling {
+                Some(c) => {
+                    let units = self.culled_units(c);
+                    let lists = units.each_ref().map(|l| (!l.is_empty()).then_some(&l[..]));
+                    self.append_indices(&mut list, lists, reversed)
+                }
+                None => self.append_indices(&mut list, [Some(&all[..]); 5], reversed),
+            };
+            ranges.push((shot, r));
+        }
+        self.upload_indices(&list)?;
+        let tiles: Vec<Tile<'_>> = ranges
+            .into_iter()
+            .enumerate()
+            .map(|(i, (shot, ranges))| {
+                let i = i as u32;
+                Tile {
+                    shot,
+                    origin: ((i % per_row) * 3 * res, (i / per_row) * res),
+                    ranges,
+                }
+            })
+            .collect();
+        self.record(&tiles, res, true)?;
+        let t0 = Instant::now();
+        self.commands.submit_and_wait()?;
+        let scopes = self.timer.read()?;
+        let pixels = read_rgba32f(&self.staging, shots.len() * pixel_count(res))?;
+        out.extend_from_slice(pixels);
+        Ok(RenderTiming {
+            raster_s: scopes[SCOPE_RASTER as usize],
+            readback_s: scopes[SCOPE_COPY as usize],
+            wait_s: t0.elapsed().as_secs_f64(),
+        })
+    }
 }
 
 impl VkHemicube {
     fn render_impl(&mut self, shot: &Shot, indexed: bool) -> Result<Readback<'_>> {
-        if shot.res < 2 || !shot.res.is_multiple_of(2) || shot.res > self.max_res {
-            return Err(Error::setting(
-                Setting::MaxRes,
-                format!(
-                    "shot resolution {} must be even, in [2, {}]",
-                    shot.res, self.max_res
-                ),
-            ));
-        }
-        self.record(shot, indexed)?;
+        self.check_res(shot.res)?;
+        let tile = Tile {
+            shot,
+            origin: (0, 0),
+            ranges: self.ranges,
+        };
+        self.record(&[tile], shot.res, indexed)?;
         let t0 = Instant::now();
         self.commands.submit_and_wait()?;
         let scopes = self.timer.read()?;

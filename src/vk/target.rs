@@ -186,10 +186,32 @@ impl ColorDepthTarget {
         area: vk::Extent2D,
         staging: &Staging,
     ) {
+        self.record_readback_tiles(cmd, area, &[vk::Offset2D::default()], staging);
+    }
+
+    /// As [`ColorDepthTarget::record_readback`], for several `extent` rectangles at `origins`:
+    /// each lands tightly packed after the one before it in `staging` (16-byte texels: the
+    /// offsets assume an RGBA32F colour image, as the hemicube's).
+    pub(crate) fn record_readback_tiles(
+        &self,
+        cmd: vk::CommandBuffer,
+        extent: vk::Extent2D,
+        origins: &[vk::Offset2D],
+        staging: &Staging,
+    ) {
         let d = &self.gpu.device;
-        let region = [color_region(0, area)
-            .buffer_row_length(area.width)
-            .buffer_image_height(area.height)];
+        let bytes = 16 * u64::from(extent.width) * u64::from(extent.height);
+        let region: Vec<vk::BufferImageCopy> = origins
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                color_region(0, extent)
+                    .buffer_offset(i as u64 * bytes)
+                    .buffer_row_length(extent.width)
+                    .buffer_image_height(extent.height)
+                    .image_offset(vk::Offset3D { x: o.x, y: o.y, z: 0 })
+            })
+            .collect();
         let to_host = [vk::BufferMemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
             .dst_access_mask(vk::AccessFlags::HOST_READ)
