@@ -41,7 +41,7 @@ pub const MAX_SHOTS: u64 = 1 << 32;
 /// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
-pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1 + 4;
+pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1 + 4 + 1;
 /// Bytes of the solver-state block.
 pub const STATE_BYTES: usize = 1 + 8 + 9 + 6 * 8 + 3 * 8 + 3 * 8 + 8 + 8 * 8 + 5 * 8 + 8;
 /// Bytes per polygon record.
@@ -394,6 +394,7 @@ fn write_settings(o: &mut Out, s: &SolveSettings) {
     o.flag(s.whole_cuts);
     o.u8(s.refine_strong);
     o.u32(s.batch as u32);
+    o.flag(s.draw_ahead);
 }
 
 fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError> {
@@ -463,6 +464,7 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
         whole_cuts: r.flag("whole cuts")?,
         refine_strong: r.u8()?,
         batch: r.u32()? as usize,
+        draw_ahead: r.flag("draw ahead")?,
     };
     s.validate()
         .map_err(|e| SolutionError::invalid(format!("settings: {e}")))?;

@@ -207,3 +207,43 @@ fn a_batch_that_does_not_fit_or_mixes_resolutions_is_refused() {
     assert!(out.iter().any(|p| p[0] == 2.0));
     assert_clean(&gpu);
 }
+
+// Drawing ahead: a batch submitted and collected later reads back what the same batch drawn
+// and waited on at once does, bit for bit (the same tiles), though a shot drawn alone ran
+// between the two (on the other slot), which itself reads back as it does with nothing in
+// flight. One batch in flight at a time; collecting none is refused.
+#[test]
+fn a_batch_drawn_ahead_reads_back_as_one_waited_on_and_a_shot_alone_meanwhile_is_unchanged() {
+    let scene = shipped("room");
+    let gpu = gpu();
+    let mut s = SolveSettings::for_scene(&scene);
+    s.max_res = 256;
+    let mut session = Session::new(&gpu, &scene, &s).unwrap();
+    let hemicube = session.solver.hemicube_mut();
+    assert!(hemicube.draws_ahead());
+    let batch: Vec<(Shot, Option<Culling>)> = shots(&scene, 16, 64)
+        .into_iter()
+        .map(|s| {
+            let c = Culling::for_shot(&scene, &s, 1e-7 * scene.diagonal());
+            (s, Some(c))
+        })
+        .collect();
+    let alone = &batch[3];
+    let alone_culling = alone.1.as_ref().unwrap();
+    let mut waited = Vec::new();
+    hemicube.render_batch(&batch, &mut waited).unwrap();
+    let quiet = bits(hemicube.render_culled(&alone.0, alone_culling).unwrap().pixels);
+
+    hemicube.submit_batch(&batch).unwrap();
+    let e = hemicube.submit_batch(&batch).unwrap_err();
+    assert!(e.to_string().contains("in flight"), "{e}");
+    let meanwhile = bits(hemicube.render_culled(&alone.0, alone_culling).unwrap().pixels);
+    let mut ahead = Vec::new();
+    hemicube.collect_batch(&mut ahead).unwrap();
+    assert_eq!(bits(&ahead), bits(&waited));
+    assert_eq!(meanwhile, quiet);
+    assert!(quiet.iter().any(|p| p[0] != 0));
+    let e = hemicube.collect_batch(&mut ahead).unwrap_err();
+    assert!(e.to_string().contains("no batch in flight"), "{e}");
+    assert_clean(&gpu);
+}

@@ -75,7 +75,7 @@ pub(crate) struct RenderArgs {
 /// What `--reference` excludes: the options that shape a solve (but `--max-aspect`, which cuts
 /// the scene for the reference as for a solve), stop it, report, save or resume it, and a saved
 /// solution. Clap ids.
-pub(crate) const NOT_WITH_REFERENCE: [&str; 32] = [
+pub(crate) const NOT_WITH_REFERENCE: [&str; 33] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -96,6 +96,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 32] = [
     "refine_strong",
     "piece_shooters",
     "batch",
+    "draw_ahead",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

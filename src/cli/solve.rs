@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// device): a resumed solve keeps the saved ones, so they cannot be given with `--resume`,
 /// and a saved solution is rendered as it is, so they cannot be given with `--solution`.
 /// Clap ids, which are the field names.
-pub(crate) const SHAPING: [&str; 24] = [
+pub(crate) const SHAPING: [&str; 25] = [
     "ff",
     "hemicube",
     "hemicube_min",
@@ -41,6 +41,7 @@ pub(crate) const SHAPING: [&str; 24] = [
     "refine_strong",
     "piece_shooters",
     "batch",
+    "draw_ahead",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

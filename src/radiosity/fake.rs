@@ -142,6 +142,10 @@ pub struct FakeHemicube<'a> {
     log: RequestLog,
     /// What [`Hemicube::batch_capacity`] reports (1 unless [`FakeHemicube::with_batch`]).
     batch: usize,
+    /// Whether it draws ahead ([`FakeHemicube::drawing_ahead`]), and the pixels of the batch
+    /// submitted and not yet collected.
+    ahead: bool,
+    submitted: Option<Vec<[f32; 4]>>,
 }
 
 impl<'a> FakeHemicube<'a> {
@@ -153,6 +157,8 @@ impl<'a> FakeHemicube<'a> {
             current: None,
             log: RequestLog::default(),
             batch: 1,
+            ahead: false,
+            submitted: None,
         }
     }
 
@@ -164,6 +170,8 @@ impl<'a> FakeHemicube<'a> {
             current: None,
             log: RequestLog::default(),
             batch: 1,
+            ahead: false,
+            submitted: None,
         }
     }
 
@@ -171,6 +179,13 @@ impl<'a> FakeHemicube<'a> {
     /// shots ([`Hemicube::render_batch`]'s default renders them one after another, in order).
     pub fn with_batch(mut self, n: usize) -> FakeHemicube<'a> {
         self.batch = n;
+        self
+    }
+
+    /// Draws ahead ([`Hemicube::draws_ahead`]): a submitted batch is answered at once, in
+    /// order, and its pixels held until collected.
+    pub fn drawing_ahead(mut self) -> FakeHemicube<'a> {
+        self.ahead = true;
         self
     }
 
@@ -215,6 +230,28 @@ impl Hemicube for FakeHemicube<'_> {
 
     fn batch_capacity(&self, _res: u32) -> usize {
         self.batch
+    }
+
+    fn draws_ahead(&self) -> bool {
+        self.ahead
+    }
+
+    fn submit_batch(&mut self, shots: &[(Shot, Option<Culling>)]) -> Result<()> {
+        assert!(self.ahead, "fake hemicube: a batch submitted to a fake that does not draw ahead");
+        assert!(self.submitted.is_none(), "fake hemicube: two batches in flight");
+        let mut out = Vec::new();
+        self.render_batch(shots, &mut out)?;
+        self.submitted = Some(out);
+        Ok(())
+    }
+
+    fn collect_batch(&mut self, out: &mut Vec<[f32; 4]>) -> Result<RenderTiming> {
+        let pixels = self
+            .submitted
+            .take()
+            .unwrap_or_else(|| panic!("fake hemicube: nothing in flight to collect"));
+        out.extend(pixels);
+        Ok(RenderTiming::default())
     }
 }
 

@@ -128,6 +128,26 @@ pub trait Hemicube {
         }
         Ok(timing)
     }
+    /// Whether [`Hemicube::submit_batch`] draws while the caller goes on (false: it is not
+    /// offered).
+    fn draws_ahead(&self) -> bool {
+        false
+    }
+    /// Starts drawing a batch as [`Hemicube::render_batch`] would, without waiting for it; one
+    /// at a time. Shots drawn alone meanwhile ([`Hemicube::render_culled`]) wait only for
+    /// themselves. A backend that cannot draw ahead refuses.
+    fn submit_batch(&mut self, _shots: &[(Shot, Option<Culling>)]) -> Result<()> {
+        Err(crate::error::Error::Mismatch(
+            "this hemicube does not draw ahead".into(),
+        ))
+    }
+    /// Waits for the batch [`Hemicube::submit_batch`] started, appends its pixels to `out` as
+    /// [`Hemicube::render_batch`] does and returns its timing (`wait_s`: the time waited here).
+    fn collect_batch(&mut self, _out: &mut Vec<[f32; 4]>) -> Result<RenderTiming> {
+        Err(crate::error::Error::Mismatch(
+            "this hemicube does not draw ahead".into(),
+        ))
+    }
 }
 
 /// Number of pixels in a `3R x R` hemicube image.

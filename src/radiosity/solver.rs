@@ -81,6 +81,12 @@ pub struct SolveSettings {
     /// submission ([`Solver::draw_batch`]), then taken one after another. 1 draws each shot
     /// from the state the one before it left (the paper's method).
     pub batch: usize,
+    /// Draw ahead: the next batch (of one shot or more) is chosen and submitted before the
+    /// one drawn is taken, so the hemicube draws it while the CPU decodes and delivers, from a
+    /// state without the taken batch's shots (its polygons passed over). Off: each batch is
+    /// drawn when the one before it is taken. Needs a backend that draws ahead
+    /// ([`Hemicube::draws_ahead`]); ignored otherwise.
+    pub draw_ahead: bool,
 }
 
 /// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the run
@@ -254,6 +260,7 @@ impl SolveSettings {
             refine_strong: Self::DEFAULT_REFINE_STRONG,
             whole_cuts: true,
             batch: Self::DEFAULT_BATCH,
+            draw_ahead: false,
         }
     }
 
@@ -511,6 +518,8 @@ pub struct Solver<'s, H: Hemicube> {
     /// another ([`Solver::draw_batch`]).
     pending: std::collections::VecDeque<Pending>,
     batch_pixels: Vec<[f32; 4]>,
+    /// The batch in flight ([`SolveSettings::draw_ahead`]).
+    ahead: Vec<Pending>,
     /// Per polygon, whether a shooter of the batch being chosen holds it (reused).
     excluded: Vec<bool>,
 }
@@ -591,6 +600,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             run_of,
             pending: std::collections::VecDeque::new(),
             batch_pixels: Vec::new(),
+            ahead: Vec::new(),
             excluded: Vec::new(),
         })
     }
@@ -809,9 +819,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         };
         self.take(p)?;
         if self.done() {
-            // The rest of the batch was drawn from a state the stop has now judged enough;
-            // its shooters were not marked, so dropping it loses nothing.
-            self.pending.clear();
+            // The rest of the batch, and the one drawn ahead, were chosen from a state the
+            // stop has now judged enough.
+            self.drop_chosen()?;
         }
         Ok(self.history.last())
     }
@@ -900,38 +910,40 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         (Some(c), s)
     }
 
-    /// Chooses the next shots and, where more than one is taken together, draws them: the
-    /// greedy shooter, then (up to [`SolveSettings::batch`], what the hemicube's attachment
-    /// holds at its resolution, and the shots left) the next greedy shooters of the same
-    /// state on other polygons (and runs of pieces) at the same resolution with at least
-    /// [`Solver::BATCH_POWER`] of the first's power, all drawn in one submission
-    /// ([`Hemicube::render_batch`]); their pixels wait in `batch_pixels` for
-    /// [`Solver::take`]. A shot alone is drawn there. False when nothing is left to shoot.
-    fn draw_batch(&mut self) -> Result<bool> {
-        let Some(first) = self.select(&[]) else {
-            self.stopped = Some(StopReason::NothingToShoot);
-            return Ok(false);
-        };
-        let res = first.shot.res;
+    /// Chooses the shots of a batch: the greedy shooter, passing over the polygons of
+    /// `taken` (shots chosen and not yet taken) and their runs of pieces, then (up to
+    /// [`SolveSettings::batch`], what the hemicube's attachment holds at its resolution, and
+    /// the shots left) the next greedy shooters of the same state on other polygons (and runs)
+    /// at the same resolution with at least [`Solver::BATCH_POWER`] of the first's power.
+    /// Empty when nothing (else) is left to shoot or no shot is left.
+    fn choose_batch(&mut self, taken: &[Pending]) -> Vec<Pending> {
         let left = self
             .settings
             .shot_limit()
-            .saturating_sub(self.history.len())
-            .max(1);
-        let limit = self
-            .settings
-            .batch
-            .min(self.hemicube.batch_capacity(res))
-            .min(left);
-        let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
-        let floor = Self::BATCH_POWER * strength(&first);
-        let mut batch = vec![first];
-        if limit > 1 {
-            let mut excluded = std::mem::take(&mut self.excluded);
-            excluded.clear();
-            excluded.resize(self.scene.polygons.len(), false);
-            let run = |p: usize| self.runs[self.run_of[p] as usize].pieces.clone();
-            excluded[run(batch[0].shooter.polygon)].fill(true);
+            .saturating_sub(self.history.len() + self.pending.len() + taken.len());
+        if left == 0 {
+            return Vec::new();
+        }
+        let mut excluded = std::mem::take(&mut self.excluded);
+        excluded.clear();
+        excluded.resize(self.scene.polygons.len(), false);
+        for p in taken {
+            let r = self.runs[self.run_of[p.shooter.polygon] as usize].pieces.clone();
+            excluded[r].fill(true);
+        }
+        let mut batch = Vec::new();
+        if let Some(first) = self.select(&excluded) {
+            let res = first.shot.res;
+            let limit = self
+                .settings
+                .batch
+                .min(self.hemicube.batch_capacity(res))
+                .min(left);
+            let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
+            let floor = Self::BATCH_POWER * strength(&first);
+            let r = self.runs[self.run_of[first.shooter.polygon] as usize].pieces.clone();
+            excluded[r].fill(true);
+            batch.push(first);
             while batch.len() < limit {
                 let Some(next) = self.select(&excluded) else {
                     break;
@@ -945,42 +957,117 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 excluded[r].fill(true);
                 batch.push(next);
             }
-            self.excluded = excluded;
         }
-        if batch.len() == 1 {
-            self.pending.extend(batch);
-            return Ok(true);
-        }
+        self.excluded = excluded;
+        batch
+    }
+
+    /// The shots of `batch` with their culling ([`Solver::cull`]), for the hemicube, and each
+    /// one's [`Drawn`] (timing still to come).
+    fn batch_shots(&mut self, batch: &mut [Pending]) -> Vec<(Shot, Option<Culling>)> {
         let mut shots = Vec::with_capacity(batch.len());
-        let mut cull_s = Vec::with_capacity(batch.len());
-        for p in &batch {
-            let (c, s) = self.cull(&p.shot);
-            shots.push((p.shot.clone(), c));
-            cull_s.push(s);
+        for (k, p) in batch.iter_mut().enumerate() {
+            let (c, cull_s) = self.cull(&p.shot);
+            shots.push((p.shot.clone(), c.clone()));
+            p.drawn = Some(Drawn {
+                index: k,
+                culling: c,
+                cull_s,
+                render_s: 0.0,
+                timing: RenderTiming::default(),
+            });
         }
-        let t = Instant::now();
-        self.batch_pixels.clear();
-        let timing = self.hemicube.render_batch(&shots, &mut self.batch_pixels)?;
+        shots
+    }
+
+    /// Gives each shot of a drawn batch its share of the batch's seconds (`render_s` of the
+    /// caller's wait, the GPU's `timing`) and queues them to be taken.
+    fn queue_drawn(&mut self, batch: Vec<Pending>, render_s: f64, timing: RenderTiming) {
         let n = batch.len() as f64;
         let share = RenderTiming {
             raster_s: timing.raster_s / n,
             readback_s: timing.readback_s / n,
             wait_s: timing.wait_s / n,
         };
-        let render_s = t.elapsed().as_secs_f64() / n;
-        for (k, ((mut p, (_, culling)), cull_s)) in
-            batch.into_iter().zip(shots).zip(cull_s).enumerate()
-        {
-            p.drawn = Some(Drawn {
-                index: k,
-                culling,
-                cull_s,
-                render_s,
-                timing: share,
-            });
+        for mut p in batch {
+            if let Some(d) = &mut p.drawn {
+                d.render_s = render_s / n;
+                d.timing = share;
+            }
             self.pending.push_back(p);
         }
+    }
+
+    /// Chooses the next shots ([`Solver::choose_batch`]) and queues them for
+    /// [`Solver::take`]: several drawn together in one submission
+    /// ([`Hemicube::render_batch`]), their pixels in `batch_pixels`; one alone is drawn when
+    /// taken. With [`SolveSettings::draw_ahead`] the batch drawn ahead is collected instead,
+    /// and the next one chosen and submitted before this one's shots are taken. False when
+    /// nothing is left to shoot.
+    fn draw_batch(&mut self) -> Result<bool> {
+        if self.settings.draw_ahead && self.hemicube.draws_ahead() {
+            return self.draw_ahead();
+        }
+        let mut batch = self.choose_batch(&[]);
+        if batch.is_empty() {
+            self.stopped = Some(StopReason::NothingToShoot);
+            return Ok(false);
+        }
+        if batch.len() == 1 {
+            self.pending.extend(batch);
+            return Ok(true);
+        }
+        let shots = self.batch_shots(&mut batch);
+        let t = Instant::now();
+        self.batch_pixels.clear();
+        let timing = self.hemicube.render_batch(&shots, &mut self.batch_pixels)?;
+        self.queue_drawn(batch, t.elapsed().as_secs_f64(), timing);
         Ok(true)
+    }
+
+    /// [`Solver::draw_batch`] drawing ahead: collects the batch in flight (chosen and
+    /// submitted now when there is none), then chooses the next from the state before this
+    /// one's shots, passing over their polygons (they are not yet marked shot), and submits
+    /// it, so the hemicube draws it while this one's shots are decoded and delivered.
+    fn draw_ahead(&mut self) -> Result<bool> {
+        if self.ahead.is_empty() {
+            let mut batch = self.choose_batch(&[]);
+            if batch.is_empty() {
+                self.stopped = Some(StopReason::NothingToShoot);
+                return Ok(false);
+            }
+            let shots = self.batch_shots(&mut batch);
+            self.hemicube.submit_batch(&shots)?;
+            self.ahead = batch;
+        }
+        let batch = std::mem::take(&mut self.ahead);
+        let t = Instant::now();
+        self.batch_pixels.clear();
+        let timing = self.hemicube.collect_batch(&mut self.batch_pixels)?;
+        let render_s = t.elapsed().as_secs_f64();
+        let mut next = self.choose_batch(&batch);
+        if !next.is_empty() {
+            let shots = self.batch_shots(&mut next);
+            self.hemicube.submit_batch(&shots)?;
+            self.ahead = next;
+        }
+        self.queue_drawn(batch, render_s, timing);
+        Ok(true)
+    }
+
+    /// Drops the batches chosen and not taken, waiting for the one in flight: their shooters
+    /// were not marked, so nothing is lost.
+    fn drop_chosen(&mut self) -> Result<()> {
+        self.pending.clear();
+        if !self.ahead.is_empty() {
+            self.ahead.clear();
+            let mut scratch = std::mem::take(&mut self.batch_pixels);
+            scratch.clear();
+            let r = self.hemicube.collect_batch(&mut scratch);
+            self.batch_pixels = scratch;
+            r?;
+        }
+        Ok(())
     }
 
     /// Takes one chosen shot: draws it unless its batch did, decodes its links, delivers its

@@ -826,6 +826,34 @@ fn two_lamps(batch: usize) -> (Solver<'static, FakeHemicube<'static>>, RequestLo
 }
 
 #[test]
+fn drawing_ahead_chooses_the_next_shot_before_the_last_is_delivered() {
+    let e = [1.0, 2.0, 4.0];
+    let (mut solver, _) = two_lamps(1);
+    solver.settings.draw_ahead = true;
+    solver.hemicube = ping_pong(0.25).drawing_ahead();
+    let log_ahead = solver.hemicube.log();
+    // The first step draws shot 0, then chooses and draws shot 1 (square 0 passed over, not
+    // yet shot) before taking shot 0: as a batch of two, each square shoots E and keeps E / 8.
+    solver.step().unwrap();
+    assert_eq!((solver.history.len(), log_ahead.len()), (1, 2));
+    // Nothing else to choose while square 1 is in flight: the second step draws nothing.
+    solver.step().unwrap();
+    assert_eq!((solver.history.len(), log_ahead.len()), (2, 2));
+    let p: Vec<Rgb> = solver.history.iter().map(|r| r.power).collect();
+    assert_eq!(p, vec![e, e]);
+    solver.hierarchy.push_pull_all();
+    for q in 0..2 {
+        assert_eq!(solver.hierarchy.unshot(q, NodeId::ROOT), e.map(|x| x / 8.0));
+    }
+    // To the end: every batch in flight is collected (the fake refuses a second one), and
+    // what is chosen when the stop holds is dropped.
+    solver.settings.until = Some(1e-3);
+    solver.run(|_| {}).unwrap();
+    assert_eq!(solver.stop_reason(), Some(StopReason::Until));
+    assert!(solver.ahead.is_empty() && solver.pending.is_empty());
+}
+
+#[test]
 fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
     let e = [1.0, 2.0, 4.0];
     // One at a time: 0 shoots E, square 1 gets rho E F = E / 8; 1 then shoots E + E / 8.
@@ -913,11 +941,16 @@ fn a_batch_stops_at_the_shots_asked_for_and_never_holds_a_polygon_twice() {
     assert_eq!(p, vec![1.0, 1.0, 0.75]);
     assert_eq!(solver.history[3].power[0], 5.0 * 0.5 * 0.125 * 2.75);
     assert!(log.len() >= 4);
-    // Two shots asked for, a batch of up to 4: exactly two taken, two drawn.
+    // Two shots asked for, a batch of up to 4: exactly two taken, two drawn, drawing ahead or
+    // not.
     s.shots = Some(2);
-    let (mut solver, log) = make_solver(&scene, s, fake().with_batch(4));
-    solver.run(|_| {}).unwrap();
-    assert_eq!(solver.history.len(), 2);
-    assert_eq!(log.len(), 2);
-    assert_eq!(solver.stop_reason(), Some(StopReason::Shots));
+    for ahead in [false, true] {
+        s.draw_ahead = ahead;
+        let fake = if ahead { fake().drawing_ahead() } else { fake() };
+        let (mut solver, log) = make_solver(&scene, s.clone(), fake.with_batch(4));
+        solver.run(|_| {}).unwrap();
+        assert_eq!(solver.history.len(), 2);
+        assert_eq!(log.len(), 2);
+        assert_eq!(solver.stop_reason(), Some(StopReason::Shots));
+    }
 }

@@ -59,15 +59,21 @@ impl Commands {
 
     /// Submits the recording alone (no semaphores) with the fence and waits for it.
     pub(crate) fn submit_and_wait(&self) -> Result<()> {
+        self.submit()?;
+        self.wait()
+    }
+
+    /// Submits the recording alone (no semaphores) with the fence; [`Commands::wait`] before
+    /// recording again.
+    pub(crate) fn submit(&self) -> Result<()> {
         let cmds = [self.cmd];
         let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
         unsafe {
             self.gpu
                 .device
                 .queue_submit(self.gpu.queue, &submit, self.fence)
-                .map_err(vk_err("vkQueueSubmit"))?;
+                .map_err(vk_err("vkQueueSubmit"))
         }
-        self.wait()
     }
 
     /// Waits for the submission that signals the fence, then resets the fence for the next.

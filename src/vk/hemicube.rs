@@ -50,6 +50,8 @@ const COLOR_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
 /// lavapipe, the room and the hall at fixed R, 100 shots, one pass against pre-pass: raster
 /// 0.84x / 0.67x at R 96, 0.94x / 0.86x at 128, 0.99x / 0.96x at 192, 1.06x / 1.02x at 256.
 pub const PREPASS_FROM: u32 = 192;
+/// The smallest side of the attachment ([`VkHemicube::batch_capacity`]): 16 tiles at R 64.
+pub const BATCH_SIDE: u32 = 256;
 const SCOPE_RASTER: u32 = 0;
 const SCOPE_COPY: u32 = 1;
 
@@ -120,9 +122,16 @@ pub struct VkHemicube {
     near: f64,
     clip_offset: f64,
     max_res: u32,
-    // Dropped in this order once `Drop` has waited for the device: the command buffer, the
-    // pipeline and its descriptor set, the target, then the resources they use.
-    commands: Commands,
+    /// The attachment is `3 side x side` ([`BATCH_SIDE`] at least).
+    side: u32,
+    // Dropped in this order once `Drop` has waited for the device: the slots (command buffers,
+    // index lists, staging, timers), the pipelines and their descriptor sets, the target, then
+    // the resources they use.
+    /// Two sets of what one submission writes: a shot drawn alone uses the slot not in flight
+    /// while a batch drawn ahead is ([`Hemicube::submit_batch`]).
+    slots: [Slot; 2],
+    /// The slot of the batch in flight, its shot count and resolution.
+    in_flight: Option<(usize, usize, u32)>,
     /// The one-pass pipeline (`DepthMode::Nearest`).
     pipeline: GraphicsPipeline,
     /// The depth-only pre-pass and the colour pass drawn after it (`DepthMode::Equal`).
@@ -134,19 +143,44 @@ pub struct VkHemicube {
     mesh: Mesh,
     /// Per polygon: the unit that draws it.
     unit_of: Vec<u32>,
+    _poly_view: TexelView,
+    _polys: Buffer,
+    _acos: Buffer,
+    _texture: IdTexture,
+}
+
+/// What one submission records, writes and reads: its command buffer and fence, its index
+/// lists, its staging buffer and its timestamps.
+struct Slot {
+    commands: Commands,
     /// Per-shot index lists of the polygons drawn (host-visible, rewritten, grown on demand):
     /// per face the polygons that can reach it, or one list for all faces. Where a shot draws
     /// the pre-pass each list is followed by its triangles in reverse order, for the colour
     /// draw.
     indices: Buffer,
-    /// Per face: the first index and the count of its list (count 0: not drawn).
+    /// Per face of a shot drawn alone: the first index and the count of its list (count 0:
+    /// not drawn).
     ranges: [(u32, u32); 5],
-    _poly_view: TexelView,
-    _polys: Buffer,
-    _acos: Buffer,
-    _texture: IdTexture,
     staging: Staging,
     timer: Timer,
+}
+
+impl Slot {
+    fn new(gpu: &Gpu, side: u32, index_bytes: u64) -> Result<Slot> {
+        Ok(Slot {
+            commands: Commands::new(gpu)?,
+            indices: Buffer::new(
+                gpu,
+                "hemicube indices",
+                index_bytes,
+                vk::BufferUsageFlags::INDEX_BUFFER,
+                gpu_allocator::MemoryLocation::CpuToGpu,
+            )?,
+            ranges: [(0, 0); 5],
+            staging: Staging::new(gpu, (pixel_count(side) * 16) as u64)?,
+            timer: Timer::new(gpu, 2)?,
+        })
+    }
 }
 
 impl VkHemicube {
@@ -174,6 +208,9 @@ impl VkHemicube {
                 (limit / 3) & !1
             )));
         }
+        // The attachment's side: the largest resolution's, and at least BATCH_SIDE's (3 MiB
+        // of colour), so batches of small shots tile it even when every shot is small.
+        let side = max_res.max(BATCH_SIDE.min((limit / 3) & !1));
         let (lo, hi) = scene.bounds();
         let origin = 0.5 * (lo + hi);
         let diag = (hi - lo).length().max(f64::MIN_POSITIVE);
@@ -271,21 +308,17 @@ impl VkHemicube {
                 depth_what: "hemicube depth",
                 color_format: COLOR_FORMAT,
                 extent: vk::Extent2D {
-                    width: 3 * max_res,
-                    height: max_res,
+                    width: 3 * side,
+                    height: side,
                 },
             },
         )?;
-        let staging = Staging::new(gpu, (pixel_count(max_res) * 16) as u64)?;
-        let timer = Timer::new(gpu, 2)?;
         let prepass = desc.depth_prepass && !desc.floor_shader;
-        let indices = Buffer::new(
-            gpu,
-            "hemicube indices",
-            4 * u64::from(mesh.vertex_count.max(1)) * if prepass { 2 } else { 1 },
-            vk::BufferUsageFlags::INDEX_BUFFER,
-            gpu_allocator::MemoryLocation::CpuToGpu,
-        )?;
+        let index_bytes = 4 * u64::from(mesh.vertex_count.max(1)) * if prepass { 2 } else { 1 };
+        let slots = [
+            Slot::new(gpu, side, index_bytes)?,
+            Slot::new(gpu, side, index_bytes)?,
+        ];
         let shaded = |what: &'static str, depth: DepthMode| {
             GraphicsPipeline::new(
                 gpu,
@@ -340,7 +373,6 @@ impl VkHemicube {
         } else {
             None
         };
-        let commands = Commands::new(gpu)?;
         Ok(VkHemicube {
             gpu: gpu.clone(),
             origin,
@@ -349,21 +381,19 @@ impl VkHemicube {
             near: 1e-7 * diag,
             clip_offset: 1e-7 * diag,
             max_res,
-            commands,
+            side,
+            slots,
+            in_flight: None,
             pipeline,
             prepass,
             prepass_from: PREPASS_FROM,
             target,
             mesh,
             unit_of,
-            indices,
-            ranges: [(0, 0); 5],
             _poly_view: poly_view,
             _polys: poly_buf,
             _acos: acos_buf,
             _texture: texture,
-            staging,
-            timer,
         })
     }
 
@@ -387,8 +417,15 @@ impl VkHemicube {
     /// index range (with a pre-pass followed by their reverse) or, when `indexed` is false,
     /// every vertex on every face; each shot into its tile's `3R x R` rectangle, copied to the
     /// staging buffer one after another.
-    fn record(&self, tiles: &[Tile<'_>], res: u32, indexed: bool) -> Result<()> {
+    fn record(&self, slot: usize, tiles: &[Tile<'_>], res: u32, indexed: bool) -> Result<()> {
         let d = &self.gpu.device;
+        let Slot {
+            commands,
+            indices,
+            staging,
+            timer,
+            ..
+        } = &self.slots[slot];
         let tile = vk::Extent2D {
             width: 3 * res,
             height: res,
@@ -400,14 +437,14 @@ impl VkHemicube {
             width: right,
             height: bottom,
         };
-        let cmd = self.commands.begin()?;
-        self.timer.reset(cmd);
-        self.timer.begin(cmd, SCOPE_RASTER);
+        let cmd = commands.begin()?;
+        timer.reset(cmd);
+        timer.begin(cmd, SCOPE_RASTER);
         self.target.begin_pass(cmd, area);
         unsafe {
             d.cmd_bind_vertex_buffers(cmd, 0, &[self.mesh.buffer.raw], &[0]);
             if indexed {
-                d.cmd_bind_index_buffer(cmd, self.indices.raw, 0, vk::IndexType::UINT32);
+                d.cmd_bind_index_buffer(cmd, indices.raw, 0, vk::IndexType::UINT32);
             }
         }
         // The pre-pass draws each list forwards; the colour draw after it the reversed copy
@@ -449,8 +486,8 @@ impl VkHemicube {
             }
         }
         self.target.end_pass(cmd);
-        self.timer.end(cmd, SCOPE_RASTER);
-        self.timer.begin(cmd, SCOPE_COPY);
+        timer.end(cmd, SCOPE_RASTER);
+        timer.begin(cmd, SCOPE_COPY);
         let origins: Vec<vk::Offset2D> = tiles
             .iter()
             .map(|t| vk::Offset2D {
@@ -459,9 +496,9 @@ impl VkHemicube {
             })
             .collect();
         self.target
-            .record_readback_tiles(cmd, tile, &origins, &self.staging);
-        self.timer.end(cmd, SCOPE_COPY);
-        self.commands.end()
+            .record_readback_tiles(cmd, tile, &origins, staging);
+        timer.end(cmd, SCOPE_COPY);
+        commands.end()
     }
 
     /// The push constants of a tile's faces that are drawn (all five when not `indexed`).
@@ -532,19 +569,23 @@ impl VkHemicube {
         ranges
     }
 
-    /// Writes one shot's index lists ([`VkHemicube::append_indices`]) and keeps their ranges.
+    /// Writes one shot's index lists ([`VkHemicube::append_indices`]) into the free slot and
+    /// keeps their ranges there.
     fn write_indices(&mut self, lists: [Option<&[u32]>; 5], reversed: bool) -> Result<()> {
         let mut list: Vec<u32> = Vec::with_capacity(self.mesh.vertex_count as usize);
-        self.ranges = self.append_indices(&mut list, lists, reversed);
-        self.upload_indices(&list)
+        let ranges = self.append_indices(&mut list, lists, reversed);
+        let slot = self.free_slot();
+        self.slots[slot].ranges = ranges;
+        self.upload_indices(slot, &list)
     }
 
-    /// Writes `list` to the index buffer, which grows when it must (nothing is in flight
-    /// between submissions).
-    fn upload_indices(&mut self, list: &[u32]) -> Result<()> {
+    /// Writes `list` to `slot`'s index buffer, which grows when it must (the slot is not in
+    /// flight).
+    fn upload_indices(&mut self, slot: usize, list: &[u32]) -> Result<()> {
         let bytes = 4 * list.len() as u64;
-        if bytes > self.indices.size {
-            self.indices = Buffer::new(
+        let indices = &mut self.slots[slot].indices;
+        if bytes > indices.size {
+            *indices = Buffer::new(
                 &self.gpu,
                 "hemicube indices",
                 bytes.next_power_of_two(),
@@ -552,7 +593,15 @@ impl VkHemicube {
                 gpu_allocator::MemoryLocation::CpuToGpu,
             )?;
         }
-        self.indices.write(list)
+        indices.write(list)
+    }
+
+    /// The slot the next submission records into: the one not in flight.
+    fn free_slot(&self) -> usize {
+        match self.in_flight {
+            Some((s, _, _)) => 1 - s,
+            None => 0,
+        }
     }
 
     /// The units that draw a culling's kept polygons, per face: a unit is drawn whole when
@@ -606,24 +655,42 @@ impl Hemicube for VkHemicube {
         self.max_res
     }
 
-    /// As many `3R x R` tiles as the `3 max_res x max_res` attachment holds: `(max_res / R)^2`.
+    /// As many `3R x R` tiles as the `3 side x side` attachment holds: `(side / R)^2`.
     fn batch_capacity(&self, res: u32) -> usize {
-        let per_row = (self.max_res / res.max(1)) as usize;
+        let per_row = (self.side / res.max(1)) as usize;
         (per_row * per_row).max(1)
     }
 
     /// Every shot into its own tile of the one attachment, in one render pass, one copy and
-    /// one submission: row-major tiles `3R x R`, `max_res / R` to a row. Each tile's draws are
-    /// a single shot's (the same lists, pushes and viewports moved by the tile's origin, which
-    /// the shaders never read), so its pixels are that shot's bit for bit.
+    /// one submission ([`Hemicube::submit_batch`]), waited on at once.
     fn render_batch(
         &mut self,
         shots: &[(Shot, Option<Culling>)],
         out: &mut Vec<[f32; 4]>,
     ) -> Result<RenderTiming> {
-        let Some((first, _)) = shots.first() else {
+        if shots.is_empty() {
             return Ok(RenderTiming::default());
+        }
+        self.submit_batch(shots)?;
+        self.collect_batch(out)
+    }
+
+    fn draws_ahead(&self) -> bool {
+        true
+    }
+
+    /// Row-major tiles `3R x R`, `side / R` to a row, recorded into the slot not in flight and
+    /// submitted without waiting. Each tile's draws are a single shot's (the same lists, pushes
+    /// and viewports moved by the tile's origin, which the shaders never read).
+    fn submit_batch(&mut self, shots: &[(Shot, Option<Culling>)]) -> Result<()> {
+        let Some((first, _)) = shots.first() else {
+            return Err(Error::Mismatch("a batch of no hemicubes".into()));
         };
+        if self.in_flight.is_some() {
+            return Err(Error::Mismatch(
+                "a batch submitted while another is in flight".into(),
+            ));
+        }
         let res = first.res;
         self.check_res(res)?;
         if let Some((s, _)) = shots.iter().find(|(s, _)| s.res != res) {
@@ -641,7 +708,7 @@ impl Hemicube for VkHemicube {
         }
         let reversed = self.prepass_at(res);
         let all: Vec<u32> = (0..self.mesh.poly_vertices.len() as u32).collect();
-        let per_row = self.max_res / res;
+        let per_row = self.side / res;
         let mut list: Vec<u32> = Vec::new();
         let mut ranges = Vec::with_capacity(shots.len());
         for (shot, culling) in shots {
@@ -655,7 +722,8 @@ impl Hemicube for VkHemicube {
             };
             ranges.push((shot, r));
         }
-        self.upload_indices(&list)?;
+        let slot = self.free_slot();
+        self.upload_indices(slot, &list)?;
         let tiles: Vec<Tile<'_>> = ranges
             .into_iter()
             .enumerate()
@@ -668,11 +736,25 @@ impl Hemicube for VkHemicube {
                 }
             })
             .collect();
-        self.record(&tiles, res, true)?;
+        self.record(slot, &tiles, res, true)?;
+        self.slots[slot].commands.submit()?;
+        self.in_flight = Some((slot, shots.len(), res));
+        Ok(())
+    }
+
+    fn collect_batch(&mut self, out: &mut Vec<[f32; 4]>) -> Result<RenderTiming> {
+        let Some((slot, count, res)) = self.in_flight else {
+            return Err(Error::Mismatch("no batch in flight to collect".into()));
+        };
         let t0 = Instant::now();
-        self.commands.submit_and_wait()?;
-        let scopes = self.timer.read()?;
-        let pixels = read_rgba32f(&self.staging, shots.len() * pixel_count(res))?;
+        let s = &self.slots[slot];
+        let waited = s.commands.wait();
+        // Whatever the wait said, the submission is over (or the device is lost): the slot is
+        // free again.
+        self.in_flight = None;
+        waited?;
+        let scopes = s.timer.read()?;
+        let pixels = read_rgba32f(&s.staging, count * pixel_count(res))?;
         out.extend_from_slice(pixels);
         Ok(RenderTiming {
             raster_s: scopes[SCOPE_RASTER as usize],
@@ -683,18 +765,21 @@ impl Hemicube for VkHemicube {
 }
 
 impl VkHemicube {
+    /// One shot alone, in the slot not in flight (its index lists written there), waited on.
     fn render_impl(&mut self, shot: &Shot, indexed: bool) -> Result<Readback<'_>> {
         self.check_res(shot.res)?;
+        let slot = self.free_slot();
         let tile = Tile {
             shot,
             origin: (0, 0),
-            ranges: self.ranges,
+            ranges: self.slots[slot].ranges,
         };
-        self.record(&[tile], shot.res, indexed)?;
+        self.record(slot, &[tile], shot.res, indexed)?;
         let t0 = Instant::now();
-        self.commands.submit_and_wait()?;
-        let scopes = self.timer.read()?;
-        let pixels = read_rgba32f(&self.staging, pixel_count(shot.res))?;
+        let s = &self.slots[slot];
+        s.commands.submit_and_wait()?;
+        let scopes = s.timer.read()?;
+        let pixels = read_rgba32f(&s.staging, pixel_count(shot.res))?;
         let wait_s = t0.elapsed().as_secs_f64();
         Ok(Readback {
             res: shot.res,
