@@ -103,6 +103,8 @@ struct Pending {
     /// Seconds the choice took, its push-pull (`push_pull_s` of them) included.
     select_s: f64,
     push_pull_s: f64,
+    /// [`Solver::sends`] of the shooter.
+    sends: [Rgb; 3],
     shooter: Shooter,
     whole: Option<WholeCut>,
     shot: Shot,
@@ -827,8 +829,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 
     /// Chooses the next shot: the greedy shooter, passing over the polygons `excluded`
-    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution and
-    /// centre. `None`: nothing (else) to shoot.
+    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution, centre
+    /// and what it sends ([`Solver::sends`]). `None`: nothing (else) to shoot.
     fn select(&mut self, excluded: &[bool]) -> Option<Pending> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
@@ -863,6 +865,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 shot.centre = c;
             }
         }
+        let sends = self.sends(&shooter, excluded);
         let select_s = start.elapsed().as_secs_f64();
         let pp = self.hierarchy.push_pull_seconds() - pp_before + run_pp;
         self.times.push_pull += pp;
@@ -871,12 +874,76 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             start,
             select_s,
             push_pull_s: pp,
+            sends,
             shooter,
             whole,
             shot,
             node_centre,
             drawn: None,
         })
+    }
+
+    /// What a shot of `shooter` sends, chosen now ([`Solver::select`]), so that a shot drawn
+    /// with others or ahead ([`SolveSettings::batch`], [`SolveSettings::draw_ahead`]) is
+    /// accelerated from the state it was chosen in, as its resolution is: `[db, residual,
+    /// uniform_extra]`, the radiosity sent, what the shooter keeps, and the part of `db` sent
+    /// uniformly over the node (an overshoot's ambient share). A shot taken at once sees the
+    /// same state either way. The polygons `excluded` marks (those of the shots chosen and not
+    /// yet taken: the rest of the batch, the batch drawn ahead) are left out of the ambient
+    /// unshot radiosity an overshoot shares out: their power is about to be shot, and the
+    /// greedy choice would have shot it first (a wall chosen while the light's shot is drawn
+    /// ahead would otherwise send a share of the light's emission from a coarse hemicube).
+    fn sends(&self, shooter: &Shooter, excluded: &[bool]) -> [Rgb; 3] {
+        // What the shooter sends: its unshot radiosity, plus, per channel, what the
+        // acceleration shoots ahead ([`Acceleration`]); the shooter keeps minus that.
+        let mut db = shooter.unshot;
+        let mut residual = [0.0; 3];
+        // The part of `db` sent uniformly over the node whatever its unshot radiosity's
+        // distribution (an overshoot's ambient share).
+        let mut uniform_extra = [0.0; 3];
+        let omega = self.relaxation();
+        // The scene's unshot power (O(polygons)), only for a shot that overshoots.
+        let mut unshot: Option<Rgb> = None;
+        let rho_i = self.scene.polygons[shooter.polygon].reflectance;
+        for k in 0..3 {
+            // Only a shooter with positive unshot radiosity shoots ahead: a negative one is
+            // paying back an earlier overshoot and shoots exactly what it holds, so its debt
+            // clears instead of being renewed every time it is chosen.
+            if shooter.unshot[k] <= 0.0 {
+                continue;
+            }
+            let relax = match self.settings.accel {
+                Acceleration::Plain => continue,
+                Acceleration::Relax => true,
+                Acceleration::Overshoot => false,
+                // The first shot measures the return fraction; it decides from the second.
+                Acceleration::Auto if self.history.is_empty() => continue,
+                Acceleration::Auto => omega[k] > 1.0,
+            };
+            let extra = if relax {
+                (omega[k] - 1.0) * shooter.unshot[k]
+            } else {
+                // Overshooting: the shooter's share rho_i * U of the ambient unshot radiosity
+                // U = sum(A dB) / sum(A) / (1 - mean rho) (Cohen et al. 1988), so the
+                // interreflection that would come back is sent at once.
+                let u = unshot.get_or_insert_with(|| {
+                    let mut u = self.hierarchy.unshot_power();
+                    for (q, _) in excluded.iter().enumerate().filter(|(_, &x)| x) {
+                        let p = self.hierarchy.polygon_unshot_power(q);
+                        for c in 0..3 {
+                            u[c] -= p[c];
+                        }
+                    }
+                    u
+                })[k];
+                let ambient = u / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
+                uniform_extra[k] = rho_i[k] * ambient.max(0.0);
+                uniform_extra[k]
+            };
+            db[k] += extra;
+            residual[k] = -extra;
+        }
+        [db, residual, uniform_extra]
     }
 
     /// The leave-out decisions for `shot`, counted ([`LeftOutCounts`]), or `None` with
@@ -932,14 +999,21 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             excluded[r].fill(true);
         }
         let mut batch = Vec::new();
-        if let Some(first) = self.select(&excluded) {
+        let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
+        // Drawn ahead of `taken`, the batch starts only with a shooter as strong as `taken`'s
+        // batch would take: a weak one would shoot early what the strong shots are about to
+        // add to (the light's nodes are shot one after another, not between the walls').
+        let ahead_floor = taken.first().map_or(0.0, |t| Self::BATCH_POWER * strength(t));
+        let first = self
+            .select(&excluded)
+            .filter(|f| taken.is_empty() || strength(f) >= ahead_floor);
+        if let Some(first) = first {
             let res = first.shot.res;
             let limit = self
                 .settings
                 .batch
                 .min(self.hemicube.batch_capacity(res))
                 .min(left);
-            let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
             let floor = Self::BATCH_POWER * strength(&first);
             let r = self.runs[self.run_of[first.shooter.polygon] as usize].pieces.clone();
             excluded[r].fill(true);
@@ -1077,6 +1151,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             start,
             select_s,
             push_pull_s: pp,
+            sends,
             shooter,
             whole,
             mut shot,
@@ -1163,46 +1238,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.times.decode += decode_s;
 
         let t = Instant::now();
-        // What the shooter sends: its unshot radiosity, plus, per channel, what the
-        // acceleration shoots ahead ([`Acceleration`]); the shooter keeps minus that.
-        let mut db = shooter.unshot;
-        let mut residual = [0.0; 3];
-        // The part of `db` sent uniformly over the node whatever its unshot radiosity's
-        // distribution (an overshoot's ambient share).
-        let mut uniform_extra = [0.0; 3];
-        let omega = self.relaxation();
-        // The scene's unshot power (O(polygons)), only for a shot that overshoots.
-        let mut unshot: Option<Rgb> = None;
-        let rho_i = self.scene.polygons[shooter.polygon].reflectance;
-        for k in 0..3 {
-            // Only a shooter with positive unshot radiosity shoots ahead: a negative one is
-            // paying back an earlier overshoot and shoots exactly what it holds, so its debt
-            // clears instead of being renewed every time it is chosen.
-            if shooter.unshot[k] <= 0.0 {
-                continue;
-            }
-            let relax = match self.settings.accel {
-                Acceleration::Plain => continue,
-                Acceleration::Relax => true,
-                Acceleration::Overshoot => false,
-                // The first shot measures the return fraction; it decides from the second.
-                Acceleration::Auto if self.history.is_empty() => continue,
-                Acceleration::Auto => omega[k] > 1.0,
-            };
-            let extra = if relax {
-                (omega[k] - 1.0) * shooter.unshot[k]
-            } else {
-                // Overshooting: the shooter's share rho_i * U of the ambient unshot radiosity
-                // U = sum(A dB) / sum(A) / (1 - mean rho) (Cohen et al. 1988), so the
-                // interreflection that would come back is sent at once.
-                let u = unshot.get_or_insert_with(|| self.hierarchy.unshot_power())[k];
-                let ambient = u / self.total_area / (1.0 - self.mean_reflectance[k]).max(1e-6);
-                uniform_extra[k] = rho_i[k] * ambient.max(0.0);
-                uniform_extra[k]
-            };
-            db[k] += extra;
-            residual[k] = -extra;
-        }
+        let [db, residual, uniform_extra] = sends;
         // Energy closure. The links' form factors deliver `link_sum / A_shooter` of the shot;
         // the pixels say `covered` of the hemisphere saw a receiver (their delta form factors).
         // Both are estimates: the links miss nodes no pixel centre hit and carry the midpoint
