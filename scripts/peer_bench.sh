@@ -7,12 +7,15 @@
 #
 #   LIGHTMAPPER_DIR=path/to/a/lightmapper/checkout bash scripts/peer_bench.sh
 #
+# OURS_ARGS (default empty) is added to our solves, e.g. `--batch 16 --draw-ahead`: several
+# shots to a submission, as the peer draws many hemispheres to a framebuffer.
 # Needs (not installed by setup.sh, which only installs what the tests need): libglfw3-dev,
 # libgl1-mesa-dev, libgl1-mesa-dri, gcc, python3, Xvfb. The example is interactive; the script
 # compiles a copy (bench.c) that bakes once per size with a hidden window, counts lmBegin's
 # hemisphere sides (five a hemisphere) and times the bake loop between two glFinish calls.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+read -r -a ours_args <<<"${OURS_ARGS:-}"
 : "${LIGHTMAPPER_DIR:?set LIGHTMAPPER_DIR to a checkout of ands/lightmapper}"
 cargo build --release --quiet
 M=$PWD/target/release/miprad
@@ -61,7 +64,7 @@ peer=$(xvfb-run -a -s "-screen 0 1280x1024x24" ./lmbench 64 128 256 2>/dev/null 
 printf '%-6s %14s %14s %8s\n' R "peer hemi/s" "ours shots/s" ratio
 for r in 64 128 256; do
     read -r _ _ hemis secs < <(grep "^peer $r " <<<"$peer")
-    t=$("$M" solve ours.obj --hemicube "$r" --hemicube-min "$r" --shots 200 2>/dev/null |
+    t=$("$M" solve ours.obj --hemicube "$r" --hemicube-min "$r" --shots 200 "${ours_args[@]}" 2>/dev/null |
         sed -n 's/.* in \([0-9.]*\) s$/\1/p' | head -1)
     awk -v r="$r" -v h="$hemis" -v s="$secs" -v t="$t" \
         'BEGIN { p = h / s; o = 200 / t; printf "%-6s %14.0f %14.0f %8.2f\n", r, p, o, o / p }'

@@ -147,9 +147,20 @@ fn assert_scene(name: &str, scene: &Scene) {
         d.other_value
     );
     assert!(d.seen > 10_000, "{name}: only {} pixels seen", d.seen);
-    assert_eq!(d.other_value, 0, "{name}: a node's form factor moved with its tile");
-    assert!(share <= 3e-3, "{name}: another node on {:.3} %", 100.0 * share);
-    assert!(d.worst_shot <= 0.05, "{name}: one shot {:.2} %", 100.0 * d.worst_shot);
+    assert_eq!(
+        d.other_value, 0,
+        "{name}: a node's form factor moved with its tile"
+    );
+    assert!(
+        share <= 3e-3,
+        "{name}: another node on {:.3} %",
+        100.0 * share
+    );
+    assert!(
+        d.worst_shot <= 0.05,
+        "{name}: one shot {:.2} %",
+        100.0 * d.worst_shot
+    );
 }
 
 #[test]
@@ -232,12 +243,22 @@ fn a_batch_drawn_ahead_reads_back_as_one_waited_on_and_a_shot_alone_meanwhile_is
     let alone_culling = alone.1.as_ref().unwrap();
     let mut waited = Vec::new();
     hemicube.render_batch(&batch, &mut waited).unwrap();
-    let quiet = bits(hemicube.render_culled(&alone.0, alone_culling).unwrap().pixels);
+    let quiet = bits(
+        hemicube
+            .render_culled(&alone.0, alone_culling)
+            .unwrap()
+            .pixels,
+    );
 
     hemicube.submit_batch(&batch).unwrap();
     let e = hemicube.submit_batch(&batch).unwrap_err();
     assert!(e.to_string().contains("in flight"), "{e}");
-    let meanwhile = bits(hemicube.render_culled(&alone.0, alone_culling).unwrap().pixels);
+    let meanwhile = bits(
+        hemicube
+            .render_culled(&alone.0, alone_culling)
+            .unwrap()
+            .pixels,
+    );
     let mut ahead = Vec::new();
     hemicube.collect_batch(&mut ahead).unwrap();
     assert_eq!(bits(&ahead), bits(&waited));

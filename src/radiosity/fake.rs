@@ -237,8 +237,14 @@ impl Hemicube for FakeHemicube<'_> {
     }
 
     fn submit_batch(&mut self, shots: &[(Shot, Option<Culling>)]) -> Result<()> {
-        assert!(self.ahead, "fake hemicube: a batch submitted to a fake that does not draw ahead");
-        assert!(self.submitted.is_none(), "fake hemicube: two batches in flight");
+        assert!(
+            self.ahead,
+            "fake hemicube: a batch submitted to a fake that does not draw ahead"
+        );
+        assert!(
+            self.submitted.is_none(),
+            "fake hemicube: two batches in flight"
+        );
         let mut out = Vec::new();
         self.render_batch(shots, &mut out)?;
         self.submitted = Some(out);

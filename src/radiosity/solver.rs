@@ -78,7 +78,7 @@ pub struct SolveSettings {
     pub whole_cuts: bool,
     /// Shots drawn together, at most: up to this many greedy shooters of one state, on
     /// different polygons and at one resolution, drawn into the tiles of one attachment in one
-    /// submission ([`Solver::draw_batch`]), then taken one after another. 1 draws each shot
+    /// submission ([`Hemicube::render_batch`]), then taken one after another. 1 draws each shot
     /// from the state the one before it left (the paper's method).
     pub batch: usize,
     /// Draw ahead: the next batch (of one shot or more) is chosen and submitted before the
@@ -797,7 +797,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     pub const MU_OPEN: f64 = 0.5;
 
     /// A batch takes a shooter only with at least this fraction of its first shooter's
-    /// power ([`Solver::draw_batch`]): shots of one batch are chosen from the same state, so
+    /// power ([`SolveSettings::batch`]): shots of one batch are chosen from the same state, so
     /// none should be much weaker than the greedy choice would take next.
     pub const BATCH_POWER: f64 = 0.5;
 
@@ -995,7 +995,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         excluded.clear();
         excluded.resize(self.scene.polygons.len(), false);
         for p in taken {
-            let r = self.runs[self.run_of[p.shooter.polygon] as usize].pieces.clone();
+            let r = self.runs[self.run_of[p.shooter.polygon] as usize]
+                .pieces
+                .clone();
             excluded[r].fill(true);
         }
         let mut batch = Vec::new();
@@ -1003,7 +1005,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         // Drawn ahead of `taken`, the batch starts only with a shooter as strong as `taken`'s
         // batch would take: a weak one would shoot early what the strong shots are about to
         // add to (the light's nodes are shot one after another, not between the walls').
-        let ahead_floor = taken.first().map_or(0.0, |t| Self::BATCH_POWER * strength(t));
+        let ahead_floor = taken
+            .first()
+            .map_or(0.0, |t| Self::BATCH_POWER * strength(t));
         let first = self
             .select(&excluded)
             .filter(|f| taken.is_empty() || strength(f) >= ahead_floor);
@@ -1015,7 +1019,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 .min(self.hemicube.batch_capacity(res))
                 .min(left);
             let floor = Self::BATCH_POWER * strength(&first);
-            let r = self.runs[self.run_of[first.shooter.polygon] as usize].pieces.clone();
+            let r = self.runs[self.run_of[first.shooter.polygon] as usize]
+                .pieces
+                .clone();
             excluded[r].fill(true);
             batch.push(first);
             while batch.len() < limit {
@@ -1027,7 +1033,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                     batch[0].select_s += next.select_s;
                     break;
                 }
-                let r = self.runs[self.run_of[next.shooter.polygon] as usize].pieces.clone();
+                let r = self.runs[self.run_of[next.shooter.polygon] as usize]
+                    .pieces
+                    .clone();
                 excluded[r].fill(true);
                 batch.push(next);
             }

@@ -878,7 +878,10 @@ fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
     batch.hierarchy.push_pull_all();
     for q in 0..2 {
         assert_eq!(batch.hierarchy.unshot(q, NodeId::ROOT), e.map(|x| x / 8.0));
-        assert_eq!(batch.hierarchy.radiosity(q, NodeId::ROOT), e.map(|x| x * 1.125));
+        assert_eq!(
+            batch.hierarchy.radiosity(q, NodeId::ROOT),
+            e.map(|x| x * 1.125)
+        );
     }
     // Each square received a quarter of what the other sent.
     for r in &batch.history {
@@ -887,7 +890,10 @@ fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
     // Where the shooters are the same the shots are: the first shots of both solves drew the
     // same hemicube of the same shooter and delivered the same power.
     let (a, b) = (&alone_log.shots()[0], &batch_log.shots()[0]);
-    assert_eq!((a.polygon, a.node, a.res, a.centre), (b.polygon, b.node, b.res, b.centre));
+    assert_eq!(
+        (a.polygon, a.node, a.res, a.centre),
+        (b.polygon, b.node, b.res, b.centre)
+    );
     assert_eq!(alone.history[0].received, batch.history[0].received);
 }
 
@@ -946,7 +952,11 @@ fn a_batch_stops_at_the_shots_asked_for_and_never_holds_a_polygon_twice() {
     s.shots = Some(2);
     for ahead in [false, true] {
         s.draw_ahead = ahead;
-        let fake = if ahead { fake().drawing_ahead() } else { fake() };
+        let fake = if ahead {
+            fake().drawing_ahead()
+        } else {
+            fake()
+        };
         let (mut solver, log) = make_solver(&scene, s.clone(), fake.with_batch(4));
         solver.run(|_| {}).unwrap();
         assert_eq!(solver.history.len(), 2);

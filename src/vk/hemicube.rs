@@ -1,7 +1,11 @@
 //! The hemicube pass on Vulkan: all five faces into five viewports of ONE `3R x R` RGBA32F
 //! colour attachment (plus D32 depth) in one render pass, one `vkCmdCopyImageToBuffer` into
 //! the persistently mapped [`Staging`] buffer, one fence wait per shot, GPU timestamps around
-//! the raster and around the copy.
+//! the raster and around the copy. A batch of shots goes into `3R x R` tiles of the one
+//! attachment (at least [`BATCH_SIDE`] high, three times as wide) in one render pass, one copy
+//! and one submission; two slots of command buffer, index lists, staging buffer and
+//! timestamps let one batch be in flight ([`Hemicube::submit_batch`]) while shots are drawn
+//! alone in the other.
 //!
 //! With [`HemicubeDesc::depth_prepass`] (the default) a shot at resolution
 //! [`PREPASS_FROM`] or more draws the five faces twice in the pass's one subpass: first depth
@@ -626,7 +630,10 @@ impl VkHemicube {
         if res < 2 || !res.is_multiple_of(2) || res > self.max_res {
             return Err(Error::setting(
                 Setting::MaxRes,
-                format!("shot resolution {res} must be even, in [2, {}]", self.max_res),
+                format!(
+                    "shot resolution {res} must be even, in [2, {}]",
+                    self.max_res
+                ),
             ));
         }
         Ok(())

@@ -209,7 +209,11 @@ impl ColorDepthTarget {
                     .buffer_offset(i as u64 * bytes)
                     .buffer_row_length(extent.width)
                     .buffer_image_height(extent.height)
-                    .image_offset(vk::Offset3D { x: o.x, y: o.y, z: 0 })
+                    .image_offset(vk::Offset3D {
+                        x: o.x,
+                        y: o.y,
+                        z: 0,
+                    })
             })
             .collect();
         let to_host = [vk::BufferMemoryBarrier::default()
