@@ -946,6 +946,50 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         [db, residual, uniform_extra]
     }
 
+    /// A shot chosen with others, about to be taken: what the shots taken since it was chosen
+    /// delivered to its node is shot with it. Its hemicube depends on where it stands, not on
+    /// what it holds, so only its power is brought up to date: its polygon (or run of pieces)
+    /// push-pulled, its node's unshot radiosity read again, and what it sends decided again
+    /// ([`Solver::sends`]), the polygons of the shots still chosen and not taken left out of
+    /// the ambient share. Returns the new `sends`.
+    fn refresh(&mut self, shooter: &mut Shooter, whole: Option<&mut WholeCut>) -> [Rgb; 3] {
+        let t = Instant::now();
+        match whole {
+            Some(w) => {
+                let mut power = [0.0; 3];
+                for q in self.runs[w.run].pieces.clone() {
+                    self.hierarchy.push_pull(q);
+                    let a = self.hierarchy.area(q, NodeId::ROOT);
+                    let db = self.hierarchy.unshot(q, NodeId::ROOT);
+                    for k in 0..3 {
+                        power[k] += a * db[k];
+                    }
+                }
+                w.power = power;
+                shooter.power = power;
+                shooter.unshot = std::array::from_fn(|k| power[k] / w.area);
+            }
+            None => {
+                self.hierarchy.push_pull(shooter.polygon);
+                shooter.unshot = self.hierarchy.unshot(shooter.polygon, shooter.node);
+                shooter.power = std::array::from_fn(|k| shooter.area * shooter.unshot[k]);
+            }
+        }
+        self.times.push_pull += t.elapsed().as_secs_f64();
+        let mut excluded = std::mem::take(&mut self.excluded);
+        excluded.clear();
+        excluded.resize(self.scene.polygons.len(), false);
+        for p in self.pending.iter().chain(&self.ahead) {
+            let r = self.runs[self.run_of[p.shooter.polygon] as usize]
+                .pieces
+                .clone();
+            excluded[r].fill(true);
+        }
+        let sends = self.sends(shooter, &excluded);
+        self.excluded = excluded;
+        sends
+    }
+
     /// The leave-out decisions for `shot`, counted ([`LeftOutCounts`]), or `None` with
     /// leave-out off; and the seconds they took.
     fn cull(&mut self, shot: &Shot) -> (Option<Culling>, f64) {
@@ -1159,14 +1203,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             start,
             select_s,
             push_pull_s: pp,
-            sends,
-            shooter,
-            whole,
+            mut sends,
+            mut shooter,
+            mut whole,
             mut shot,
             node_centre,
             mut drawn,
         } = p;
         let res = shot.res;
+        if drawn.is_some() {
+            sends = self.refresh(&mut shooter, whole.as_mut());
+        }
         // A shot of a batch was chosen and drawn with the others: its time is its own choice,
         // its share of the batch's culling and drawing, and what it takes from here, so the
         // shots' times add up to the solve's and its timeline spans end where it ends.

@@ -833,18 +833,21 @@ fn drawing_ahead_chooses_the_next_shot_before_the_last_is_delivered() {
     solver.hemicube = ping_pong(0.25).drawing_ahead();
     let log_ahead = solver.hemicube.log();
     // The first step draws shot 0, then chooses and draws shot 1 (square 0 passed over, not
-    // yet shot) before taking shot 0: as a batch of two, each square shoots E and keeps E / 8.
+    // yet shot) before taking shot 0; shot 1, taken next, sends what square 1 holds by then,
+    // as one at a time.
     solver.step().unwrap();
     assert_eq!((solver.history.len(), log_ahead.len()), (1, 2));
     // Nothing else to choose while square 1 is in flight: the second step draws nothing.
     solver.step().unwrap();
     assert_eq!((solver.history.len(), log_ahead.len()), (2, 2));
     let p: Vec<Rgb> = solver.history.iter().map(|r| r.power).collect();
-    assert_eq!(p, vec![e, e]);
+    assert_eq!(p, vec![e, e.map(|x| x * 1.125)]);
     solver.hierarchy.push_pull_all();
-    for q in 0..2 {
-        assert_eq!(solver.hierarchy.unshot(q, NodeId::ROOT), e.map(|x| x / 8.0));
-    }
+    assert_eq!(
+        solver.hierarchy.unshot(0, NodeId::ROOT),
+        e.map(|x| x * 1.125 / 8.0)
+    );
+    assert_eq!(solver.hierarchy.unshot(1, NodeId::ROOT), [0.0; 3]);
     // To the end: every batch in flight is collected (the fake refuses a second one), and
     // what is chosen when the stop holds is dropped.
     solver.settings.until = Some(1e-3);
@@ -854,7 +857,7 @@ fn drawing_ahead_chooses_the_next_shot_before_the_last_is_delivered() {
 }
 
 #[test]
-fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
+fn a_batch_of_the_shooters_one_at_a_time_would_take_gives_the_same_answer() {
     let e = [1.0, 2.0, 4.0];
     // One at a time: 0 shoots E, square 1 gets rho E F = E / 8; 1 then shoots E + E / 8.
     let (mut alone, alone_log) = two_lamps(1);
@@ -862,39 +865,42 @@ fn a_batch_takes_the_greedy_shooters_of_one_state_each_with_what_it_held() {
     alone.step().unwrap();
     let p: Vec<Rgb> = alone.history.iter().map(|r| r.power).collect();
     assert_eq!(p, vec![e, e.map(|x| x * 1.125)]);
-    // Together: both are chosen from the emission alone and each shoots E; each keeps what
-    // the other sent it, E / 8, unshot.
+    // Together: both chosen from the emission alone and drawn in one submission, before the
+    // first delivered anything; taken in turn, the second sends what its node holds by then.
     let (mut batch, batch_log) = two_lamps(2);
     batch.step().unwrap();
-    assert_eq!(batch.history.len(), 1);
-    // The second shot was drawn with the first, before the first delivered anything.
-    assert_eq!(batch_log.len(), 2);
+    assert_eq!((batch.history.len(), batch_log.len()), (1, 2));
     batch.step().unwrap();
-    assert_eq!(batch_log.len(), 2);
-    let p: Vec<Rgb> = batch.history.iter().map(|r| r.power).collect();
-    assert_eq!(p, vec![e, e]);
-    let polygons: Vec<usize> = batch.history.iter().map(|r| r.polygon).collect();
-    assert_eq!(polygons, vec![0, 1]);
-    batch.hierarchy.push_pull_all();
-    for q in 0..2 {
-        assert_eq!(batch.hierarchy.unshot(q, NodeId::ROOT), e.map(|x| x / 8.0));
+    assert_eq!((batch.history.len(), batch_log.len()), (2, 2));
+    // The same shooters, the same shots, the same answer, exactly.
+    let (a, b) = (alone_log.shots(), batch_log.shots());
+    for (x, y) in a.iter().zip(&b) {
         assert_eq!(
-            batch.hierarchy.radiosity(q, NodeId::ROOT),
-            e.map(|x| x * 1.125)
+            (x.polygon, x.node, x.res, x.centre),
+            (y.polygon, y.node, y.res, y.centre)
         );
     }
-    // Each square received a quarter of what the other sent.
-    for r in &batch.history {
-        assert_eq!(r.received, r.sent.map(|x| x / 4.0));
+    for (x, y) in alone.history.iter().zip(&batch.history) {
+        assert_eq!((x.power, x.sent, x.received), (y.power, y.sent, y.received));
     }
-    // Where the shooters are the same the shots are: the first shots of both solves drew the
-    // same hemicube of the same shooter and delivered the same power.
-    let (a, b) = (&alone_log.shots()[0], &batch_log.shots()[0]);
+    alone.hierarchy.push_pull_all();
+    batch.hierarchy.push_pull_all();
+    for q in 0..2 {
+        assert_eq!(
+            batch.hierarchy.unshot(q, NodeId::ROOT),
+            alone.hierarchy.unshot(q, NodeId::ROOT)
+        );
+        assert_eq!(
+            batch.hierarchy.radiosity(q, NodeId::ROOT),
+            alone.hierarchy.radiosity(q, NodeId::ROOT)
+        );
+    }
+    // Square 0 keeps a quarter of half of what square 1 sent; square 1 nothing.
     assert_eq!(
-        (a.polygon, a.node, a.res, a.centre),
-        (b.polygon, b.node, b.res, b.centre)
+        batch.hierarchy.unshot(0, NodeId::ROOT),
+        e.map(|x| x * 1.125 / 8.0)
     );
-    assert_eq!(alone.history[0].received, batch.history[0].received);
+    assert_eq!(batch.hierarchy.unshot(1, NodeId::ROOT), [0.0; 3]);
 }
 
 #[test]
