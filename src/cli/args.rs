@@ -143,10 +143,10 @@ pub(crate) struct SolveArgs {
     /// Shoot each piece of a polygon cut by --max-aspect by itself (the paper's shooters) instead of shooting the pieces together from the polygon as loaded wherever that polygon is smaller than twice the shooter size and its pieces have been picked at their roots.
     #[arg(long)]
     pub piece_shooters: bool,
-    /// Draw up to N shots together: the greedy shooters of one state on different polygons, at the first's hemicube resolution and with at least half its power, each into its own tile of one attachment in one submission, then taken in turn (1: each shot chosen after the one before it, the paper's method; on lavapipe batches are no faster, docs/results.md) [default: 1].
+    /// Draw up to N shots together: the greedy shooters of one state on different polygons, at the first's hemicube resolution and with at least half its power, each into its own tile of one attachment in one submission, then taken in turn, each sending what its node holds by then (1: each shot chosen after the one before it, the paper's method; on lavapipe batches are no faster, docs/results.md) [default: 1].
     #[arg(long, value_name = "N")]
     pub batch: Option<usize>,
-    /// Draw ahead: choose and submit the next batch (--batch, one shot or more) before the one drawn is taken, so the hemicube draws while the CPU decodes and delivers; the next shooters are chosen without the taken batch's power and pass over its polygons.
+    /// Draw ahead: choose and submit the next batch (--batch, one shot or more) before the one drawn is taken, so the hemicube draws while the CPU decodes and delivers; the next shooters are chosen before that batch delivers (passing over its polygons) and each sends what its node holds when taken (on lavapipe no faster, docs/results.md).
     #[arg(long)]
     pub draw_ahead: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
