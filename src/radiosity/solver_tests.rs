@@ -920,16 +920,10 @@ fn a_batch_stops_at_the_shots_asked_for_and_never_holds_a_polygon_twice() {
             flat(0.0, 1.0, false, 0.0, 1.0),
             flat(2.0, 1.0, false, 0.0, 1.0),
             flat(4.0, 1.0, false, 0.0, 0.75),
-            Polygon::new(
-                &[
-                    DVec3::new(0., 0., 0.),
-                    DVec3::new(5., 0., 0.),
-                    DVec3::new(5., 1., 0.),
-                    DVec3::new(0., 1., 0.),
-                ],
+            quad(
+                [[0., 0., 0.], [5., 0., 0.], [5., 1., 0.], [0., 1., 0.]],
                 [0.5; 3],
                 [0.0; 3],
-                0,
             ),
         ],
         vec!["o".into()],
