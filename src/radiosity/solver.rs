@@ -103,8 +103,6 @@ struct Pending {
     /// Seconds the choice took, its push-pull (`push_pull_s` of them) included.
     select_s: f64,
     push_pull_s: f64,
-    /// [`Solver::sends`] of the shooter.
-    sends: [Rgb; 3],
     shooter: Shooter,
     whole: Option<WholeCut>,
     shot: Shot,
@@ -829,8 +827,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 
     /// Chooses the next shot: the greedy shooter, passing over the polygons `excluded`
-    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution, centre
-    /// and what it sends ([`Solver::sends`]). `None`: nothing (else) to shoot.
+    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution and
+    /// centre. `None`: nothing (else) to shoot.
     fn select(&mut self, excluded: &[bool]) -> Option<Pending> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
@@ -865,7 +863,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 shot.centre = c;
             }
         }
-        let sends = self.sends(&shooter, excluded);
         let select_s = start.elapsed().as_secs_f64();
         let pp = self.hierarchy.push_pull_seconds() - pp_before + run_pp;
         self.times.push_pull += pp;
@@ -874,7 +871,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             start,
             select_s,
             push_pull_s: pp,
-            sends,
             shooter,
             whole,
             shot,
@@ -883,12 +879,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         })
     }
 
-    /// What a shot of `shooter` sends, chosen now ([`Solver::select`]), so that a shot drawn
-    /// with others or ahead ([`SolveSettings::batch`], [`SolveSettings::draw_ahead`]) is
-    /// accelerated from the state it was chosen in, as its resolution is: `[db, residual,
+    /// What a shot of `shooter` sends, decided when it is taken: `[db, residual,
     /// uniform_extra]`, the radiosity sent, what the shooter keeps, and the part of `db` sent
-    /// uniformly over the node (an overshoot's ambient share). A shot taken at once sees the
-    /// same state either way. The polygons `excluded` marks (those of the shots chosen and not
+    /// uniformly over the node (an overshoot's ambient share). The polygons `excluded` marks (those of the shots chosen and not
     /// yet taken: the rest of the batch, the batch drawn ahead) are left out of the ambient
     /// unshot radiosity an overshoot shares out: their power is about to be shot, and the
     /// greedy choice would have shot it first (a wall chosen while the light's shot is drawn
@@ -980,14 +973,20 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         excluded.clear();
         excluded.resize(self.scene.polygons.len(), false);
         for p in self.pending.iter().chain(&self.ahead) {
-            let r = self.runs[self.run_of[p.shooter.polygon] as usize]
-                .pieces
-                .clone();
-            excluded[r].fill(true);
+            self.exclude_run(&mut excluded, p);
         }
         let sends = self.sends(shooter, &excluded);
         self.excluded = excluded;
         sends
+    }
+
+    /// Marks in `excluded` the run of pieces (one polygon, or a cut polygon's pieces shot
+    /// together) that `p`'s shooter belongs to.
+    fn exclude_run(&self, excluded: &mut [bool], p: &Pending) {
+        let pieces = self.runs[self.run_of[p.shooter.polygon] as usize]
+            .pieces
+            .clone();
+        excluded[pieces].fill(true);
     }
 
     /// The leave-out decisions for `shot`, counted ([`LeftOutCounts`]), or `None` with
@@ -1039,10 +1038,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         excluded.clear();
         excluded.resize(self.scene.polygons.len(), false);
         for p in taken {
-            let r = self.runs[self.run_of[p.shooter.polygon] as usize]
-                .pieces
-                .clone();
-            excluded[r].fill(true);
+            self.exclude_run(&mut excluded, p);
         }
         let mut batch = Vec::new();
         let strength = |p: &Pending| p.shooter.power.iter().sum::<f64>().abs();
@@ -1063,10 +1059,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                 .min(self.hemicube.batch_capacity(res))
                 .min(left);
             let floor = Self::BATCH_POWER * strength(&first);
-            let r = self.runs[self.run_of[first.shooter.polygon] as usize]
-                .pieces
-                .clone();
-            excluded[r].fill(true);
+            self.exclude_run(&mut excluded, &first);
             batch.push(first);
             while batch.len() < limit {
                 let Some(next) = self.select(&excluded) else {
@@ -1077,10 +1070,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
                     batch[0].select_s += next.select_s;
                     break;
                 }
-                let r = self.runs[self.run_of[next.shooter.polygon] as usize]
-                    .pieces
-                    .clone();
-                excluded[r].fill(true);
+                self.exclude_run(&mut excluded, &next);
                 batch.push(next);
             }
         }
@@ -1187,11 +1177,9 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         self.pending.clear();
         if !self.ahead.is_empty() {
             self.ahead.clear();
-            let mut scratch = std::mem::take(&mut self.batch_pixels);
-            scratch.clear();
-            let r = self.hemicube.collect_batch(&mut scratch);
-            self.batch_pixels = scratch;
-            r?;
+            // Nothing pending reads the pixels of the last batch any more.
+            self.batch_pixels.clear();
+            self.hemicube.collect_batch(&mut self.batch_pixels)?;
         }
         Ok(())
     }
@@ -1203,7 +1191,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             start,
             select_s,
             push_pull_s: pp,
-            mut sends,
             mut shooter,
             mut whole,
             mut shot,
@@ -1211,9 +1198,12 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             mut drawn,
         } = p;
         let res = shot.res;
-        if drawn.is_some() {
-            sends = self.refresh(&mut shooter, whole.as_mut());
-        }
+        // A shot alone is taken right after its choice, from the state it was chosen in.
+        let sends = if drawn.is_some() {
+            self.refresh(&mut shooter, whole.as_mut())
+        } else {
+            self.sends(&shooter, &[])
+        };
         // A shot of a batch was chosen and drawn with the others: its time is its own choice,
         // its share of the batch's culling and drawing, and what it takes from here, so the
         // shots' times add up to the solve's and its timeline spans end where it ends.
