@@ -33,6 +33,7 @@ impl Culling {
         // negated, bit for bit).
         let (t, b, _) = frame(shot);
         let mut polygons = Vec::new();
+        let mut distance_sq = vec![f32::INFINITY; scene.polygons.len()];
         let mut face_polygons: [Vec<u32>; 5] = Default::default();
         for (i, p) in scene.polygons.iter().enumerate() {
             let frame = p.corners.map(|q| {
@@ -43,6 +44,7 @@ impl Culling {
                 continue;
             }
             polygons.push(i as u32);
+            distance_sq[i] = (p.centre() - c).length_squared() as f32;
             // Per face, the polygon unless it lies wholly outside one of its frustum's planes.
             for (face, list) in face_polygons.iter_mut().enumerate() {
                 let coords = frame.map(|(x, y, z)| match face {
@@ -85,6 +87,7 @@ impl Culling {
             polygons,
             face_polygons,
             no_occluder,
+            distance_sq,
         }
     }
 }

@@ -63,6 +63,10 @@ pub struct Culling {
     pub no_occluder: bool,
     /// Polygons left out of the draw.
     pub culled: usize,
+    /// Per scene polygon, the squared distance from the shooter's centre to the polygon's
+    /// centre; infinite for those left out. A pass can draw near polygons first, so that the
+    /// depth test rejects more of what lies behind them before it is shaded.
+    pub distance_sq: Vec<f32>,
 }
 
 impl Culling {

@@ -608,21 +608,13 @@ impl VkHemicube {
         }
     }
 
-    /// The units that draw a culling's kept polygons, per face: a unit is drawn whole when
-    /// any of its pieces is kept (the others lie wholly behind the shooter's plane or outside
-    /// the face, where clipping removes them anyway). Lists are in polygon order, so a unit's
-    /// pieces are adjacent.
+    /// The units that draw a culling's kept polygons, per face, near first
+    /// ([`units_near_first`]).
     fn culled_units(&self, culling: &Culling) -> [Vec<u32>; 5] {
-        culling.face_polygons.each_ref().map(|l| {
-            let mut units: Vec<u32> = Vec::with_capacity(l.len());
-            for &p in l {
-                let u = self.unit_of[p as usize];
-                if units.last() != Some(&u) {
-                    units.push(u);
-                }
-            }
-            units
-        })
+        culling
+            .face_polygons
+            .each_ref()
+            .map(|l| units_near_first(l, &self.unit_of, &culling.distance_sq))
     }
 
     /// Checks a shot's resolution against this pass.
@@ -638,6 +630,28 @@ impl VkHemicube {
         }
         Ok(())
     }
+}
+
+/// The draw units of `polygons` (in polygon order, so a unit's pieces are adjacent), each once,
+/// ordered by the nearest of its pieces' `distance_sq` (ties in unit order). A unit is drawn
+/// whole when any of its pieces is kept: the others lie wholly behind the shooter's plane or
+/// outside the face, where clipping removes them anyway. Near units first let the depth test
+/// reject the fragments behind them before the analytic shader runs: on lavapipe the one-pass
+/// raster of the room and the hall to unshot 1 % took 12 % and 10 % less than in polygon
+/// order (docs/results.md, "Near polygons drawn first"). Which fragment wins is decided by
+/// depth, so the pixels change only where fragments tie at the nearest depth (coplanar
+/// polygons), where the first drawn is kept, in this order by every draw of the shot.
+fn units_near_first(polygons: &[u32], unit_of: &[u32], distance_sq: &[f32]) -> Vec<u32> {
+    let mut keyed: Vec<(f32, u32)> = Vec::with_capacity(polygons.len());
+    for &p in polygons {
+        let (u, d) = (unit_of[p as usize], distance_sq[p as usize]);
+        match keyed.last_mut() {
+            Some(last) if last.1 == u => last.0 = last.0.min(d),
+            _ => keyed.push((d, u)),
+        }
+    }
+    keyed.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    keyed.into_iter().map(|(_, u)| u).collect()
 }
 
 impl Hemicube for VkHemicube {
@@ -805,5 +819,28 @@ impl Drop for VkHemicube {
         // Nothing is in flight: every submission was waited on. Wait anyway in case a wait
         // failed part-way; the fields are destroyed after this.
         let _ = unsafe { self.gpu.device.device_wait_idle() };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::units_near_first;
+
+    #[test]
+    fn units_are_drawn_once_each_nearest_piece_first() {
+        // Polygons 0-1 are unit 0's pieces, 2 is unit 1, 3-5 unit 2, 6 unit 3 (unit 3's
+        // distance ties unit 1's).
+        let unit_of = [0, 0, 1, 2, 2, 2, 3];
+        let distance_sq = [9.0, 4.0, 5.0, 8.0, 1.0, 7.0, 5.0];
+        assert_eq!(
+            units_near_first(&[0, 1, 2, 3, 4, 5, 6], &unit_of, &distance_sq),
+            vec![2, 0, 1, 3]
+        );
+        // A unit whose nearer piece was culled is placed by the pieces kept.
+        assert_eq!(
+            units_near_first(&[0, 2, 5], &unit_of, &distance_sq),
+            vec![1, 2, 0]
+        );
+        assert!(units_near_first(&[], &unit_of, &distance_sq).is_empty());
     }
 }
