@@ -32,6 +32,7 @@ use crate::radiosity::hemicube::{
 };
 use crate::radiosity::hierarchy::Hierarchy;
 use crate::radiosity::node::NodeId;
+use crate::radiosity::par;
 use crate::scene::{Polygon, Scene};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -161,6 +162,9 @@ pub struct Decoder {
     occlusion_candidates: Vec<u8>,
     /// How many levels finer an unoccluded link is received ([`Decoder::set_refine`]).
     refine: u8,
+    /// Threads the refinement may run on, and the fewest links it splits among them.
+    refine_threads: usize,
+    refine_parallel_from: usize,
 }
 
 impl Decoder {
@@ -181,6 +185,8 @@ impl Decoder {
             gaps: true,
             occlusion_candidates: Vec::new(),
             refine: 0,
+            refine_threads: par::default_threads(),
+            refine_parallel_from: REFINE_PARALLEL_FROM,
         })
     }
 
@@ -211,6 +217,14 @@ impl Decoder {
     /// them.
     pub fn set_refine(&mut self, levels: u8) {
         self.refine = levels;
+    }
+
+    /// Refines on up to `threads` threads where a shot has at least `from` links (by default
+    /// [`par::default_threads`], from [`REFINE_PARALLEL_FROM`] links):
+    /// the links come out the same, in the same order, however many run.
+    pub fn set_refine_threads(&mut self, threads: usize, from: usize) {
+        self.refine_threads = threads.max(1);
+        self.refine_parallel_from = from;
     }
 
     /// Decodes one read-back into `links` (cleared first).
@@ -489,88 +503,33 @@ impl Decoder {
         scene: &Scene,
         links: &mut Vec<Link>,
     ) -> usize {
-        let mut faces = None;
-        let mut replaced = 0;
         let shooter_diagonal = (shot.corners[2] - shot.corners[0])
             .length()
             .max((shot.corners[3] - shot.corners[1]).length());
-        let mut stack: Vec<(NodeId, f64)> = Vec::new();
-        let mut out: Vec<Link> = Vec::new();
-        for i in 0..links.len() {
-            let l = links[i];
-            let depth = h.depth(l.polygon);
-            let polygon = &scene.polygons[l.polygon];
-            if l.partial
-                || l.node.level >= depth
-                || l.form_factor <= 0.0
-                || l.form_factor != l.analytic_ff
-                || polygon.reflectance == [0.0; 3]
-            {
-                continue;
-            }
-            let faces = faces.get_or_insert_with(|| face_matrices(shot));
-            let bottom = (l.node.level + self.refine).min(depth);
-            out.clear();
-            stack.clear();
-            stack.push((l.node, l.form_factor));
-            while let Some((node, f)) = stack.pop() {
-                let centre = node.centre(polygon);
-                let split = node.level < bottom
-                    && may_vary(node, centre, polygon, shot, shooter_diagonal)
-                    && {
-                        let children = node.children();
-                        // Far from the shooter each child's value is the node's times the ratio
-                        // of their differential-area factors (a few flops, no angles; the
-                        // ratio's error falls as the square of shooter size over distance).
-                        let far = far_factor(centre, polygon.normal, shot, shooter_diagonal);
-                        let fc = children.map(|c| {
-                            if h.area(l.polygon, c) <= 0.0 {
-                                return None;
-                            }
-                            let x = c.centre(polygon);
-                            let v = match far.and_then(|d| {
-                                far_factor(x, polygon.normal, shot, shooter_diagonal)
-                                    .map(|dc| f * dc / d)
-                            }) {
-                                Some(v) => v,
-                                None => match &self.acos_table {
-                                    None => point_to_polygon(x, polygon.normal, &shot.corners),
-                                    Some(t) => {
-                                        point_to_polygon_table(x, polygon.normal, &shot.corners, t)
-                                    }
-                                },
-                            };
-                            Some((c, x, v.max(0.0)))
-                        });
-                        let values = fc.iter().flatten().map(|&(_, _, v)| v);
-                        let (lo, hi, sum, n) = values
-                            .fold((f64::INFINITY, 0.0f64, 0.0, 0), |(lo, hi, sum, n), v| {
-                                (lo.min(v), hi.max(v), sum + v, n + 1)
-                            });
-                        let varies = n > 0 && hi - lo > REFINE_SPREAD * sum / f64::from(n);
-                        let visible = varies
-                            && fc.iter().flatten().all(|&(_, x, _)| {
-                                shown_unhidden(readback, faces, shot, scene, l.polygon, x)
-                            });
-                        if visible {
-                            stack.extend(fc.iter().flatten().map(|&(c, _, v)| (c, v)));
-                        }
-                        visible
-                    };
-                if !split {
-                    out.push(Link {
-                        node,
-                        form_factor: f,
-                        analytic_ff: f,
-                        fill_in: l.fill_in || node != l.node,
-                        ..l
-                    });
-                }
-            }
-            if out.len() > 1 {
+        let refiner = Refiner {
+            levels: self.refine,
+            acos_table: self.acos_table.as_ref(),
+            readback,
+            faces: face_matrices(shot),
+            shot,
+            shooter_diagonal,
+            h,
+            scene,
+        };
+        // Contiguous ranges of the links, one a thread, merged in the links' order: the
+        // result does not depend on how many threads ran.
+        let parts = par::ranges(
+            links.len(),
+            self.refine_threads,
+            self.refine_parallel_from,
+            |r| refiner.range(&links[r.clone()], r.start),
+        );
+        let mut replaced = 0;
+        for part in parts {
+            for (i, range) in part.replaced {
                 replaced += 1;
-                links[i] = out[0];
-                links.extend_from_slice(&out[1..]);
+                links[i] = part.links[range.start];
+                links.extend_from_slice(&part.links[range.start + 1..range.end]);
             }
         }
         replaced
@@ -761,6 +720,129 @@ fn far_factor(x: DVec3, n: DVec3, shot: &Shot, shooter_diagonal: f64) -> Option<
         return None;
     }
     differential_area(v, r2, n, shot.normal, 1.0)
+}
+
+/// Links at or above this many are refined on several threads ([`Decoder::refine_links`]).
+pub const REFINE_PARALLEL_FROM: usize = 2048;
+
+/// What [`Decoder::refine_links`] reads, shared by its threads.
+struct Refiner<'a> {
+    levels: u8,
+    acos_table: Option<&'a AcosTable>,
+    readback: &'a Readback<'a>,
+    faces: [glam::DMat4; 5],
+    shot: &'a Shot,
+    shooter_diagonal: f64,
+    h: &'a Hierarchy,
+    scene: &'a Scene,
+}
+
+/// One range's refined links: per link replaced, its index and its replacements' range in
+/// `links`.
+struct Refined {
+    replaced: Vec<(usize, std::ops::Range<usize>)>,
+    links: Vec<Link>,
+}
+
+impl Refiner<'_> {
+    /// Refines `links`, the links from index `offset` on ([`Decoder::refine_links`]).
+    fn range(&self, links: &[Link], offset: usize) -> Refined {
+        let mut result = Refined {
+            replaced: Vec::new(),
+            links: Vec::new(),
+        };
+        let mut stack: Vec<(NodeId, f64)> = Vec::new();
+        let mut out: Vec<Link> = Vec::new();
+        for (k, &l) in links.iter().enumerate() {
+            let depth = self.h.depth(l.polygon);
+            let polygon = &self.scene.polygons[l.polygon];
+            if l.partial
+                || l.node.level >= depth
+                || l.form_factor <= 0.0
+                || l.form_factor != l.analytic_ff
+                || polygon.reflectance == [0.0; 3]
+            {
+                continue;
+            }
+            let bottom = (l.node.level + self.levels).min(depth);
+            out.clear();
+            stack.clear();
+            stack.push((l.node, l.form_factor));
+            while let Some((node, f)) = stack.pop() {
+                let centre = node.centre(polygon);
+                let split = node.level < bottom
+                    && may_vary(node, centre, polygon, self.shot, self.shooter_diagonal)
+                    && {
+                        let children = node.children();
+                        // Far from the shooter each child's value is the node's times the ratio
+                        // of their differential-area factors (a few flops, no angles; the
+                        // ratio's error falls as the square of shooter size over distance).
+                        let far =
+                            far_factor(centre, polygon.normal, self.shot, self.shooter_diagonal);
+                        let fc = children.map(|c| {
+                            if self.h.area(l.polygon, c) <= 0.0 {
+                                return None;
+                            }
+                            let x = c.centre(polygon);
+                            let v = match far.and_then(|d| {
+                                far_factor(x, polygon.normal, self.shot, self.shooter_diagonal)
+                                    .map(|dc| f * dc / d)
+                            }) {
+                                Some(v) => v,
+                                None => match self.acos_table {
+                                    None => point_to_polygon(x, polygon.normal, &self.shot.corners),
+                                    Some(t) => point_to_polygon_table(
+                                        x,
+                                        polygon.normal,
+                                        &self.shot.corners,
+                                        t,
+                                    ),
+                                },
+                            };
+                            Some((c, x, v.max(0.0)))
+                        });
+                        let values = fc.iter().flatten().map(|&(_, _, v)| v);
+                        let (lo, hi, sum, n) = values
+                            .fold((f64::INFINITY, 0.0f64, 0.0, 0), |(lo, hi, sum, n), v| {
+                                (lo.min(v), hi.max(v), sum + v, n + 1)
+                            });
+                        let varies = n > 0 && hi - lo > REFINE_SPREAD * sum / f64::from(n);
+                        let visible = varies
+                            && fc.iter().flatten().all(|&(_, x, _)| {
+                                shown_unhidden(
+                                    self.readback,
+                                    &self.faces,
+                                    self.shot,
+                                    self.scene,
+                                    l.polygon,
+                                    x,
+                                )
+                            });
+                        if visible {
+                            stack.extend(fc.iter().flatten().map(|&(c, _, v)| (c, v)));
+                        }
+                        visible
+                    };
+                if !split {
+                    out.push(Link {
+                        node,
+                        form_factor: f,
+                        analytic_ff: f,
+                        fill_in: l.fill_in || node != l.node,
+                        ..l
+                    });
+                }
+            }
+            if out.len() > 1 {
+                let first = result.links.len();
+                result.links.extend_from_slice(&out);
+                result
+                    .replaced
+                    .push((offset + k, first..result.links.len()));
+            }
+        }
+        result
+    }
 }
 
 /// Beyond this many shooter diagonals a child's value comes from the differential-area ratio

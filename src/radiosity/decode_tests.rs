@@ -997,6 +997,50 @@ fn a_coarse_link_over_a_varying_factor_is_received_at_finer_nodes_with_their_own
 }
 
 #[test]
+fn refinement_on_several_threads_gives_the_links_of_one_in_the_same_order() {
+    let s = Setup::parallel();
+    let (shot, grid) = corner_shot_of_the_root(&s, false);
+    let (base, _) = decode_refined(&s, &shot, &grid, 0);
+    let l = base[0];
+    // Seven copies of a link that refines, between them copies that do not (partially
+    // occluded), so that the threads' ranges each replace some and keep some.
+    let links: Vec<Link> = (0..13)
+        .map(|i| {
+            if i % 2 == 0 {
+                l
+            } else {
+                Link { partial: true, ..l }
+            }
+        })
+        .collect();
+    let refine = |threads: usize| {
+        let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+        decoder.set_refine(2);
+        decoder.set_refine_threads(threads, 1);
+        let mut out = links.clone();
+        let replaced =
+            decoder.refine_links(&grid.readback(), &shot, &s.hierarchy, &s.scene, &mut out);
+        (replaced, out)
+    };
+    let (replaced, one) = refine(1);
+    assert_eq!(replaced, 7);
+    assert!(one.len() > links.len(), "{}", one.len());
+    for threads in [2, 3, 4, 13, 20] {
+        assert_eq!(
+            refine(threads),
+            (replaced, one.clone()),
+            "{threads} threads"
+        );
+    }
+    // The default threshold leaves a shot this small on one thread.
+    let mut decoder = Decoder::new(&s.hierarchy).unwrap();
+    decoder.set_refine(2);
+    let mut out = links.clone();
+    decoder.refine_links(&grid.readback(), &shot, &s.hierarchy, &s.scene, &mut out);
+    assert_eq!(out, one);
+}
+
+#[test]
 fn a_link_is_not_refined_where_a_finer_node_is_hidden_or_it_is_partially_occluded() {
     // A black square at z = 0.5 over [0.53, 0.6]^2: from the shooter's centre (0.25, 0.25, 1)
     // it hides the receiver's [0.81, 0.95]^2, which holds the centre (0.875, 0.875) of leaf

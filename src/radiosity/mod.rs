@@ -20,6 +20,7 @@ pub use hemicube::{Hemicube, Readback, RenderTiming, Shot};
 pub mod cull;
 pub mod decode;
 pub mod fake;
+pub mod par;
 pub mod report;
 pub mod solver;
 pub mod spread;

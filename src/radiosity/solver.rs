@@ -62,11 +62,11 @@ pub struct SolveSettings {
     /// many levels below where the mip selection put them ([`Decoder::set_refine`]); 0 keeps
     /// the paper's links.
     pub refine_links: u8,
-    /// As `refine_links`, for the strongest shots only: those whose power gives them the
-    /// largest resolution ([`Solver::resolution`]: at least as strong as the first shot; the
-    /// direct light), at least this many levels. A strong shot's links carry the most energy
-    /// each, and its coarse links leave the largest steps (the Cornell blocks' faces lit at a
-    /// grazing angle); the weak tail keeps the mip selection's links. 0 keeps the paper's
+    /// As `refine_links`, for the strong shots only: those at the largest resolution and
+    /// those with at least [`SolveSettings::REFINE_STRONG_FROM`] of the first shot's power (the
+    /// direct light and the first bounces), at least this many levels. A strong shot's links carry the most
+    /// energy each, and its coarse links leave the largest steps (the Cornell blocks' faces lit
+    /// at a grazing angle); the weak tail keeps the mip selection's links. 0 keeps the paper's
     /// links.
     pub refine_strong: u8,
     /// Cut polygons shot in runs of pieces: where the greedy choice picks a piece of a
@@ -110,6 +110,9 @@ struct Pending {
     node_centre: glam::DVec3,
     /// Where its batch drew it; `None`: it is drawn alone when taken.
     drawn: Option<Drawn>,
+    /// Its links are refined at [`SolveSettings::refine_strong`] levels
+    /// ([`SolveSettings::REFINE_STRONG_FROM`]).
+    strong: bool,
 }
 
 /// A shot drawn in a batch: its pixels' place in the solver's `batch_pixels` (the `index`-th
@@ -269,6 +272,14 @@ impl SolveSettings {
     /// Largest [`SolveSettings::batch`].
     pub const MAX_BATCH: usize = 1024;
 
+    /// The shots [`SolveSettings::refine_strong`] refines: those at the largest resolution
+    /// (every shot at a fixed one, so that a solve stays linear in the emission) and those
+    /// whose power (as the resolution rule counts it, [`Solver::resolution`]) is at least this
+    /// fraction of the first shot's. Cornell box, default stop, against the path-traced reference: the short block's
+    /// front, whose row-to-row jumps were 4.0 points with only the shots at the largest
+    /// resolution refined (power about the first's), 1.2 points at 1/64 (1.6 at 1/32), lit RMS
+    /// 1.68 -> 1.65 %, 1.1x the time (docs/results.md, "The blocks' bands, refined").
+    pub const REFINE_STRONG_FROM: f64 = 1.0 / 64.0;
     /// Default [`SolveSettings::refine_strong`]: two levels. Cornell box, default stop, against
     /// the path-traced reference: lit RMS 1.82 % -> 1.71 %, the tall block's column sawtooth
     /// (the standard deviation of neighbouring columns' differences) 3.0 -> 1.05 points, in the
@@ -839,9 +850,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             shooter.power = w.power;
             shooter.area = w.area;
         }
-        let res = self.resolution(
-            shooter.power.iter().sum::<f64>().abs() * 4f64.powi(i32::from(shooter.near_levels)),
-        );
+        let power =
+            shooter.power.iter().sum::<f64>().abs() * 4f64.powi(i32::from(shooter.near_levels));
+        let res = self.resolution(power);
+        let strong = res == self.settings.max_res
+            || self
+                .reference_power
+                .is_some_and(|r| power >= SolveSettings::REFINE_STRONG_FROM * r);
         let poly = &self.scene.polygons[shooter.polygon];
         let mut shot = Shot::of_node(shooter.polygon, poly, shooter.node, shooter.area, res);
         if let Some(w) = &whole {
@@ -876,6 +891,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             shot,
             node_centre,
             drawn: None,
+            strong,
         })
     }
 
@@ -1196,6 +1212,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             mut shot,
             node_centre,
             mut drawn,
+            strong,
         } = p;
         let res = shot.res;
         // A shot alone is taken right after its choice, from the state it was chosen in.
@@ -1253,7 +1270,6 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             let t = Instant::now();
             let occlusion = !culling.as_ref().is_some_and(|c| c.no_occluder);
             self.decoder.prepare(shot.res)?;
-            let strong = shot.res == self.settings.max_res;
             self.decoder.set_refine(if strong {
                 self.settings.refine_links.max(self.settings.refine_strong)
             } else {
