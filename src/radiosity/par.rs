@@ -1,8 +1,10 @@
 //! Work split over threads where a shot's CPU stages leave cores idle: while the decode runs no
-//! render is in flight, so on lavapipe its rasteriser threads wait too. [`ranges`] runs a
-//! function over contiguous ranges of `0..n` on scoped threads and returns the results in the
-//! ranges' order, so whatever a caller builds from them (links, weights) is the same, in the
-//! same order, however many threads ran.
+//! render is in flight (unless the next batch is drawn ahead), so on lavapipe its rasteriser
+//! threads wait too. [`ranges`] runs a function over contiguous ranges of `0..n`, the first on
+//! the caller's thread and the others on rayon's global pool (persistent threads: a job starts in
+//! microseconds, a new thread here took about 60), and returns the results in the ranges' order,
+//! so whatever a caller builds from them is the same, in the same order, however many threads
+//! ran.
 
 use std::ops::Range;
 
@@ -15,8 +17,8 @@ pub fn default_threads() -> usize {
 }
 
 /// `f` over `0..n` split into at most `threads` contiguous ranges (one range, on this thread,
-/// when `n < from` or `threads <= 1`), the results in order. A panic in a thread is raised
-/// again here.
+/// when `n < from` or `threads <= 1`; the others on rayon's global pool), the results in
+/// order. A panic in a range is raised again here.
 pub fn ranges<R: Send>(
     n: usize,
     threads: usize,
@@ -28,22 +30,18 @@ pub fn ranges<R: Send>(
         return vec![f(0..n)];
     }
     let chunk = n.div_ceil(threads);
+    let mut out: Vec<Option<R>> = (0..n.div_ceil(chunk)).map(|_| None).collect();
     let f = &f;
-    // The first range runs here, the others on threads of their own (a thread costs tens of
-    // microseconds to start).
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (chunk..n)
-            .step_by(chunk)
-            .map(|first| scope.spawn(move || f(first..(first + chunk).min(n))))
-            .collect();
-        let mut out = vec![f(0..chunk)];
-        out.extend(
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))),
-        );
-        out
-    })
+    // The first range runs here, the others on the pool's threads.
+    let (first, rest) = out.split_at_mut(1);
+    rayon_core::scope(|scope| {
+        for (k, slot) in rest.iter_mut().enumerate() {
+            let start = (k + 1) * chunk;
+            scope.spawn(move |_| *slot = Some(f(start..(start + chunk).min(n))));
+        }
+        first[0] = Some(f(0..chunk.min(n)));
+    });
+    out.into_iter().flatten().collect()
 }
 
 #[cfg(test)]
