@@ -6,8 +6,12 @@
 //! `B(x) = E(x) + rho(x) * integral over the hemisphere of B(y(w)) cos(w) / pi dw`,
 //!
 //! by next-event estimation (a point on an emitter, area-sampled, with a shadow ray) plus one
-//! cosine-weighted bounce whose hit carries on the path (its own emission left out, which the
-//! next-event sample already counts), with Russian roulette on the path's reflectance. Faces
+//! cosine-weighted bounce whose hit carries on the path, the two estimates of the emission
+//! reaching a point combined by multiple importance sampling (the balance heuristic: each
+//! weighted by its density over the sum of both), with Russian roulette on the path's
+//! reflectance. Next-event estimation alone has an infinite variance where an emitter meets a
+//! receiver along an edge (its `1 / r^2`), and its means there came out low; weighted, every
+//! sample's contribution is bounded by the emission it sees. Faces
 //! are one-sided as everywhere in miprad: a path that hits a polygon's back ends there (its
 //! back is black), and an emitter lights only its front. The estimate is unbiased; its
 //! standard error comes from the samples' own spread (for the per-patch reference,
@@ -257,6 +261,16 @@ impl Strata {
     }
 }
 
+/// The balance heuristic's weight of a sample drawn with density `this`, where another
+/// strategy would have drawn it with density `other` (both per unit solid angle).
+fn mis_weight(this: f64, other: f64) -> f64 {
+    if this + other > 0.0 {
+        this / (this + other)
+    } else {
+        0.0
+    }
+}
+
 /// A cosine-distributed direction about the unit normal `n`.
 fn cosine_direction(n: DVec3, d: &mut Draws) -> DVec3 {
     let [u, v] = d.pair();
@@ -284,8 +298,9 @@ impl<'a> Tracer<'a> {
         }
     }
 
-    /// `integral B(y) cos / pi dw` over the hemisphere of `x` on polygon `p`, with the
-    /// emission of the first hit left out (next-event estimation counts it), one sample.
+    /// The emitted part of `integral B(y) cos / pi dw` over the hemisphere of `x` on polygon
+    /// `p` by next-event estimation, one sample, weighted against the bounce's chance of the
+    /// same direction ([`Tracer::radiosity`] adds the bounce's share).
     fn direct(&self, x: DVec3, p: usize, d: &mut Draws) -> Rgb {
         // Drawn first, whether used or not, so each vertex takes the same pairs.
         let pair = d.pair();
@@ -316,10 +331,22 @@ impl<'a> Tracer<'a> {
         {
             return [0.0; 3];
         }
-        // pdf(y) = weight_q / total, weight_q = sum(E_q) per unit area.
-        let weight: f64 = emitter.emission.iter().sum();
-        let g = cx * cy / (PI * r2) * self.emitters.total() / weight;
-        emitter.emission.map(|e| e * g)
+        // pdf(y) = weight_q / total, weight_q = sum(E_q) per unit area. Weighted against the
+        // bounce's chance of the same direction (multiple importance sampling, the balance
+        // heuristic): near an edge the emitter meets, `1 / r^2` makes this estimate's variance
+        // infinite, and its finite means came out low (4 % along the edge in an L of an
+        // emitting wall and a floor at 131,072 paths a patch); weighted, it is bounded by `E`.
+        let density = self.emitter_density(q);
+        let g = cx * cy / (PI * r2) / density;
+        let w = mis_weight(density * r2 / cy, cx / PI);
+        emitter.emission.map(|e| e * g * w)
+    }
+
+    /// The probability density per unit area with which [`Tracer::direct`] samples a point of
+    /// emitter `q`.
+    fn emitter_density(&self, q: usize) -> f64 {
+        let weight: f64 = self.scene.polygons[q].emission.iter().sum();
+        weight / self.emitters.total()
     }
 
     /// One path's estimate of `B(x)` at `x` on polygon `p`.
@@ -343,8 +370,19 @@ impl<'a> Tracer<'a> {
                 break;
             };
             let hit = &self.scene.polygons[q as usize];
-            if hit.normal.dot(w) >= 0.0 {
+            let cos_hit = -hit.normal.dot(w);
+            if cos_hit <= 0.0 {
                 break; // its back: black
+            }
+            // The hit's emission, weighted against next-event estimation's chance of the same
+            // point ([`Tracer::direct`]); that estimate carries the rest.
+            if hit.is_emitter() {
+                let cos_x = n.dot(w);
+                let density = self.emitter_density(q as usize);
+                let wb = mis_weight(cos_x / PI, density * t * t / cos_hit);
+                for k in 0..3 {
+                    b[k] += through[k] * hit.emission[k] * wb;
+                }
             }
             for (t, r) in through.iter_mut().zip(hit.reflectance) {
                 *t *= r;

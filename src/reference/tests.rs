@@ -2,6 +2,7 @@
 
 use super::bvh::{Bvh, Ray};
 use super::*;
+use crate::radiosity::formfactor::point_to_polygon;
 use crate::scene::Polygon;
 use glam::DVec3;
 
@@ -906,6 +907,52 @@ fn path_traced_reference_noise_estimate_is_honest_under_occlusion() {
         let ratio = diff / expected;
         assert!((0.75..=1.35).contains(&ratio), "{name}: {ratio}");
     }
+}
+
+/// Where an emitter meets a receiver along an edge, next-event estimation's `1 / r^2` has an
+/// infinite variance and its finite means came out low: a floor under an emitting wall (an
+/// L, nothing else in the scene, so the floor's radiosity is `rho E F(x -> wall)` exactly)
+/// had its row along the wall 2-5 % dark at 16,384 paths a patch and 3-4 % at 131,072. Weighted
+/// against the bounce's chance of the same direction, each patch of that row is within 1 % of
+/// its exact mean (a 48 x 48 midpoint rule over the analytic factor) and the row's mean within
+/// 0.3 %, at 16,384 paths (the row's noise is about 0.2 % a patch).
+#[test]
+fn path_traced_reference_is_unbiased_along_an_edge_an_emitter_meets() {
+    let rho = 0.5;
+    let floor = quad(DVec3::ZERO, DVec3::Z, DVec3::X, rho, 0.0, 0);
+    let wall = quad(DVec3::ZERO, DVec3::X, DVec3::Y, 0.0, 1.0, 1);
+    let s = scene(vec![floor, wall]);
+    let level = 3;
+    let traced = solve(&s, &path_traced(level, 16384, 3)).unwrap();
+    let (floor, wall) = (&s.polygons[0], &s.polygons[1]);
+    let n = 1u32 << level;
+    let mut row = Vec::new();
+    for pos in 0..n * n {
+        let node = NodeId::from_position(level, pos);
+        let c = node.corners(floor);
+        // The patches that touch the wall (z = 0).
+        if c.iter().map(|p| p.z).fold(f64::INFINITY, f64::min) > 0.0 {
+            continue;
+        }
+        let m = 48;
+        let (a, b) = (c[1] - c[0], c[3] - c[0]);
+        let exact = rho
+            * (0..m * m)
+                .map(|k| {
+                    let (i, j) = ((k % m) as f64 + 0.5, (k / m) as f64 + 0.5);
+                    let x = c[0] + a * (i / m as f64) + b * (j / m as f64);
+                    point_to_polygon(x, floor.normal, &wall.corners)
+                })
+                .sum::<f64>()
+            / (m * m) as f64;
+        let ratio = traced.radiosity_at(&s, 0, node)[0] / exact;
+        assert!((ratio - 1.0).abs() < 0.01, "patch {pos}: {ratio}");
+        row.push(ratio);
+    }
+    assert_eq!(row.len(), n as usize);
+    let mean = row.iter().sum::<f64>() / row.len() as f64;
+    eprintln!("the row along the wall: traced / exact {mean:.4} (patches {row:.4?})");
+    assert!((mean - 1.0).abs() < 0.003, "{mean}");
 }
 
 /// Each patch has its own random stream: the thread count changes nothing, bit for bit.
