@@ -712,11 +712,22 @@ fn shown_unhidden(
 
 /// The differential-area factor `cos_r cos_s / r^2` from a point `x` with normal `n` to the
 /// shooter, up to the shooter's constant area over pi; `None` within [`FAR_DIAGONALS`] of its
-/// diagonal or where either cosine is not positive.
+/// diagonal, where either cosine is not positive, or where the shooter's corners lie at
+/// heights above the tangent plane at `x` that differ by more than a factor of 2 (a shooter
+/// near that plane, or reaching behind it): there `cos_r` varies across the shooter and the
+/// exact factor follows no point's cosines. Refined with the ratio there, the Cornell box's
+/// corner of the ceiling and the green wall came out 12-23 % dark at `R = 512` (lit RMS 1.86 %
+/// against 1.42 % with this rule).
 fn far_factor(x: DVec3, n: DVec3, shot: &Shot, shooter_diagonal: f64) -> Option<f64> {
     let v = shot.centre - x;
     let r2 = v.length_squared();
-    if r2 <= (FAR_DIAGONALS * shooter_diagonal).powi(2) {
+    let heights = shot.corners.map(|c| n.dot(c - x));
+    let (lo, hi) = heights
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &h| {
+            (lo.min(h), hi.max(h))
+        });
+    if r2 <= (FAR_DIAGONALS * shooter_diagonal).powi(2) || lo <= 0.5 * hi {
         return None;
     }
     differential_area(v, r2, n, shot.normal, 1.0)

@@ -67,8 +67,9 @@ use std::time::Instant;
 /// Most patches a reference may have: the matrix is dense-ish, `patches^2` pairs.
 pub const MAX_PATCHES: usize = 12_000;
 
-/// Bump when the reference's method changes, so old cache files are recomputed.
-const FORMAT: u32 = 3;
+/// Bump when the reference's method changes, so old cache files are recomputed (4: the path
+/// tracer's emission by multiple importance sampling).
+const FORMAT: u32 = 4;
 
 /// How the reference is computed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
