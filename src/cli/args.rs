@@ -137,7 +137,7 @@ pub(crate) struct SolveArgs {
     /// Receive an unoccluded link at finer nodes where its analytic form factor varies by more than a tenth across the node, each valued at its own centre, at most K levels below where the mip selection put it (removes the steps a coarse link leaves on a face lit at a grazing angle; 0: off, the paper's links) [default: 0].
     #[arg(long, value_name = "K")]
     pub refine_links: Option<u8>,
-    /// As --refine-links, for the strong shots only (those with at least 1/64 of the first shot's power: the direct light and the first bounces), at least K levels (0: off, the paper's links) [default: 2].
+    /// As --refine-links, for the strong shots only (those at the largest hemicube and those with at least 1/64 of the first shot's power: the direct light and the first bounces), at least K levels (0: off, the paper's links) [default: 2].
     #[arg(long, value_name = "K")]
     pub refine_strong: Option<u8>,
     /// Shoot each piece of a polygon cut by --max-aspect by itself (the paper's shooters) instead of shooting the pieces together from the polygon as loaded wherever that polygon is smaller than twice the shooter size and its pieces have been picked at their roots.

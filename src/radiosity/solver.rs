@@ -64,10 +64,10 @@ pub struct SolveSettings {
     pub refine_links: u8,
     /// As `refine_links`, for the strong shots only: those at the largest resolution and
     /// those with at least [`SolveSettings::REFINE_STRONG_FROM`] of the first shot's power (the
-    /// direct light and the first bounces), at least this many levels. A strong shot's links carry the most
-    /// energy each, and its coarse links leave the largest steps (the Cornell blocks' faces lit
-    /// at a grazing angle); the weak tail keeps the mip selection's links. 0 keeps the paper's
-    /// links.
+    /// direct light and the first bounces), at least this many levels. A strong shot's links
+    /// carry the most energy each, and its coarse links leave the largest steps (the Cornell
+    /// blocks' faces lit at a grazing angle); the weak tail keeps the mip selection's links. 0
+    /// keeps the paper's links.
     pub refine_strong: u8,
     /// Cut polygons shot in runs of pieces: where the greedy choice picks a piece of a
     /// polygon the loader cut ([`Scene::split_elongated`]) at its root, the piece shoots
@@ -275,10 +275,11 @@ impl SolveSettings {
     /// The shots [`SolveSettings::refine_strong`] refines: those at the largest resolution
     /// (every shot at a fixed one, so that a solve stays linear in the emission) and those
     /// whose power (as the resolution rule counts it, [`Solver::resolution`]) is at least this
-    /// fraction of the first shot's. Cornell box, default stop, against the path-traced reference: the short block's
-    /// front, whose row-to-row jumps were 4.0 points with only the shots at the largest
-    /// resolution refined (power about the first's), 1.2 points at 1/64 (1.6 at 1/32), lit RMS
-    /// 1.68 -> 1.65 %, 1.1x the time (docs/results.md, "The blocks' bands, refined").
+    /// fraction of the first shot's. Cornell box, default stop, against the path-traced
+    /// reference: the short block's front, whose row-to-row jumps were 4.0 points with only the
+    /// shots at the largest resolution refined (power about the first's), 1.2 points at 1/64
+    /// (1.6 at 1/32), lit RMS 1.68 -> 1.65 %, 1.1x the time (docs/results.md, "The blocks'
+    /// bands, refined").
     pub const REFINE_STRONG_FROM: f64 = 1.0 / 64.0;
     /// Default [`SolveSettings::refine_strong`]: two levels. Cornell box, default stop, against
     /// the path-traced reference: lit RMS 1.82 % -> 1.71 %, the tall block's column sawtooth

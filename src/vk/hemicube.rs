@@ -632,13 +632,13 @@ impl VkHemicube {
     }
 }
 
-/// The draw units of `polygons` (in polygon order, so a unit's pieces are adjacent), each once,
-/// ordered by the nearest of its pieces' `distance_sq` (ties in unit order). A unit is drawn
-/// whole when any of its pieces is kept: the others lie wholly behind the shooter's plane or
-/// outside the face, where clipping removes them anyway. Near units first let the depth test
+/// The draw units of `polygons` (in polygon order, so a unit's pieces are adjacent), each
+/// once, ordered by the nearest of its pieces' `distance_sq` (ties in unit order). A unit is
+/// drawn whole when any of its pieces is kept: the others lie wholly behind the shooter's plane
+/// or outside the face, where clipping removes them anyway. Near units first let the depth test
 /// reject the fragments behind them before the analytic shader runs: on lavapipe the one-pass
-/// raster of the room and the hall to unshot 1 % took 12 % and 10 % less than in polygon
-/// order (docs/results.md, "Near polygons drawn first, measured"). Which fragment wins is decided by
+/// raster of the room and the hall to unshot 1 % took 12 % and 10 % less than in polygon order
+/// (docs/results.md, "Near polygons drawn first, measured"). Which fragment wins is decided by
 /// depth, so the pixels change only where fragments tie at the nearest depth (coplanar
 /// polygons), where the first drawn is kept, in this order by every draw of the shot.
 fn units_near_first(polygons: &[u32], unit_of: &[u32], distance_sq: &[f32]) -> Vec<u32> {
