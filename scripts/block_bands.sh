@@ -8,19 +8,11 @@
 # (default target/reference-cache; a first run traces it, about two minutes).
 #
 #   bash scripts/block_bands.sh [CACHE_DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
+source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
-cargo build --release --quiet
-M=$PWD/target/release/miprad
-out=$(mktemp -d)
-trap 'rm -rf "$out"' EXIT
 for a in "" "--refine-strong 0" "--refine-links 1" "--refine-links 2"; do
     read -r -a flags <<<"$a"
-    "$M" render scenes/cornell/cornell.obj -o "$out/c.png" --difference "$out/d.png" \
-        --cache "$cache" --patch-errors "$out/p.csv" --report "$out/r.json" "${flags[@]}" \
-        >"$out/log" 2>&1 || { echo "error: render ${a:-default} failed: $(tail -1 "$out/log")"; exit 1; }
-    rms=$(sed -n 's/.*taken out in quadrature: RMS relative difference over lit patches \([0-9.]*\) %.*/\1/p' "$out/log")
+    rms=$(patch_errors scenes/cornell/cornell.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "$out/r.json" "${a:-default}" "$rms" <<'PY'
 import csv, json, math, sys
 rows = list(csv.DictReader(open(sys.argv[1])))

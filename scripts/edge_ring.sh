@@ -7,21 +7,13 @@
 # in CACHE_DIR (default target/reference-cache; a first run traces it, about two minutes).
 #
 #   bash scripts/edge_ring.sh [CACHE_DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
+source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
-cargo build --release --quiet
-M=$PWD/target/release/miprad
-out=$(mktemp -d)
-trap 'rm -rf "$out"' EXIT
 printf '%-22s %8s %8s %8s %8s %8s %8s\n' setting "lit RMS" ceiling floor back left right
 for a in "" "--near-receiver 0" "--no-closure" "--centre-shots" "--refine-links 2" \
     "--hemicube 512" "--near-shooter 0" "--accel plain"; do
     read -r -a flags <<<"$a"
-    "$M" render scenes/cornell/cornell.obj -o "$out/c.png" --difference "$out/d.png" \
-        --cache "$cache" --patch-errors "$out/p.csv" "${flags[@]}" >"$out/log" 2>&1 ||
-        { echo "error: render ${a:-default} failed: $(tail -1 "$out/log")"; exit 1; }
-    rms=$(sed -n 's/.*taken out in quadrature: RMS relative difference over lit patches \([0-9.]*\) %.*/\1/p' "$out/log")
+    rms=$(patch_errors scenes/cornell/cornell.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "${a:-default}" "$rms" <<'PY'
 import csv, collections, sys
 rows = list(csv.DictReader(open(sys.argv[1])))

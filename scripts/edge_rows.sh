@@ -7,20 +7,12 @@
 # (default target/reference-cache; a first run traces it in about a second).
 #
 #   bash scripts/edge_rows.sh [CACHE_DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
+source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
-cargo build --release --quiet
-M=$PWD/target/release/miprad
-out=$(mktemp -d)
-trap 'rm -rf "$out"' EXIT
 printf '%-18s %8s  %s\n' setting "lit RMS" "floor rows 0..7 from the edge"
 for a in "" "--no-closure" "--accel plain" "--near-receiver 0" "--hemicube 512"; do
     read -r -a flags <<<"$a"
-    "$M" render scenes/edge/edge.obj -o "$out/e.png" --difference "$out/d.png" \
-        --cache "$cache" --patch-errors "$out/p.csv" "${flags[@]}" >"$out/log" 2>&1 ||
-        { echo "error: render ${a:-default} failed: $(tail -1 "$out/log")"; exit 1; }
-    rms=$(sed -n 's/.*taken out in quadrature: RMS relative difference over lit patches \([0-9.]*\) %.*/\1/p' "$out/log")
+    rms=$(patch_errors scenes/edge/edge.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "${a:-default}" "$rms" <<'PY'
 import csv, sys
 rows = [r for r in csv.DictReader(open(sys.argv[1])) if r["object"] == "floor" and r["lit"] == "1"]
