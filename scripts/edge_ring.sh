@@ -6,12 +6,17 @@
 # patches in from the edge (points; positive: the edges are too bright). The reference is cached
 # in CACHE_DIR (default target/reference-cache; a first run traces it, about two minutes).
 #
-#   bash scripts/edge_ring.sh [CACHE_DIR]
+#   bash scripts/edge_ring.sh [CACHE_DIR [SETTING...]]
+#
+# Each SETTING is one string of flags (e.g. "--accel plain"); without any, the default and
+# the seven changes below.
 source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
+settings=("${@:2}")
+[[ ${#settings[@]} -gt 0 ]] || settings=("" "--near-receiver 0" "--no-closure" "--centre-shots"
+    "--refine-links 2" "--hemicube 512" "--near-shooter 0" "--accel plain")
 printf '%-22s %8s %8s %8s %8s %8s %8s\n' setting "lit RMS" ceiling floor back left right
-for a in "" "--near-receiver 0" "--no-closure" "--centre-shots" "--refine-links 2" \
-    "--hemicube 512" "--near-shooter 0" "--accel plain"; do
+for a in "${settings[@]}"; do
     read -r -a flags <<<"$a"
     rms=$(patch_errors scenes/cornell/cornell.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "${a:-default}" "$rms" <<'PY'

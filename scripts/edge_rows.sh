@@ -6,11 +6,16 @@
 # and the lit RMS (the reference's noise taken out). The reference is cached in CACHE_DIR
 # (default target/reference-cache; a first run traces it in about a second).
 #
-#   bash scripts/edge_rows.sh [CACHE_DIR]
+#   bash scripts/edge_rows.sh [CACHE_DIR [SETTING...]]
+#
+# Each SETTING is one string of flags (e.g. "--accel plain"); without any, the default and
+# the five changes above.
 source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
+settings=("${@:2}")
+[[ ${#settings[@]} -gt 0 ]] || settings=("" "--no-closure" "--accel plain" "--near-receiver 0" "--hemicube 512")
 printf '%-18s %8s  %s\n' setting "lit RMS" "floor rows 0..7 from the edge"
-for a in "" "--no-closure" "--accel plain" "--near-receiver 0" "--hemicube 512"; do
+for a in "${settings[@]}"; do
     read -r -a flags <<<"$a"
     rms=$(patch_errors scenes/edge/edge.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "${a:-default}" "$rms" <<'PY'
