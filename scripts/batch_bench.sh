@@ -3,10 +3,10 @@
 #
 #   bash scripts/batch_bench.sh [CACHE_DIR]
 #
-# Modes: the default (one shot per submission, each chosen after the one before it is
-# delivered), `--batch 16` (up to 16 shooters of one state in the tiles of one attachment, one
-# submission), `--draw-ahead` (the next shot chosen and submitted before the one drawn is
-# taken) and both. Each of RUNS rounds (default 2) runs every mode, in a rotated order, on
+# Modes: `--no-draw-ahead` (one shot per submission, each chosen after the one before it is
+# delivered: the paper's order), `--no-draw-ahead --batch 16` (up to 16 shooters of one state in
+# the tiles of one attachment, one submission), the default (after a weak shot, the next chosen
+# and submitted before the one drawn is taken) and `--batch 16` (both). Each of RUNS rounds (default 2) runs every mode, in a rotated order, on
 # scenes/room and scenes/hall to unshot 1 % (`solve --until 0.01`, the report's
 # `timing_s.total`, the solve loop, and its shot count), then prints the medians and each
 # mode's time over the default's. Then the error each mode leaves: the Cornell box's default
@@ -21,7 +21,7 @@ cargo build --release --quiet
 M=$PWD/target/release/miprad
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-modes=("default" "--batch 16" "--draw-ahead" "--draw-ahead --batch 16")
+modes=("--no-draw-ahead" "--no-draw-ahead --batch 16" "default" "--batch 16")
 for round in $(seq 1 "$runs"); do
     for k in 0 1 2 3; do
         m=$(((k + round) % 4))
@@ -53,7 +53,7 @@ for m, name in enumerate(modes):
         base.setdefault(s, t)
         row += f" {n:>10} {t:>7.2f} {base[s] / t:>6.2f}"
     print(row)
-print("speed-up: the default's time over the mode's (above 1: faster); medians of", runs, "rounds")
+print("speed-up: the first mode's time over the mode's (above 1: faster); medians of", runs, "rounds")
 print()
 print(f"{'mode':<26} {'cornell shots':>13} {'solve s':>8} {'lit RMS less noise':>19} {'worst object':>13}")
 for m, name in enumerate(modes):

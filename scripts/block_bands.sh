@@ -7,10 +7,15 @@
 # in each). A step every coarse link leaves shows as a jump. The reference is cached in CACHE_DIR
 # (default target/reference-cache; a first run traces it, about two minutes).
 #
-#   bash scripts/block_bands.sh [CACHE_DIR]
+#   bash scripts/block_bands.sh [CACHE_DIR [SETTING...]]
+#
+# Each SETTING is one string of flags (e.g. "--refine-strong 0"); without any, the default and
+# the three changes below.
 source "$(dirname "$0")/lib/patch_errors.sh"
 cache=${1:-target/reference-cache}
-for a in "" "--refine-strong 0" "--refine-links 1" "--refine-links 2"; do
+settings=("${@:2}")
+[[ ${#settings[@]} -gt 0 ]] || settings=("" "--refine-strong 0" "--refine-links 1" "--refine-links 2")
+for a in "${settings[@]}"; do
     read -r -a flags <<<"$a"
     rms=$(patch_errors scenes/cornell/cornell.obj "$cache" "${a:-default}" "${flags[@]}")
     python3 - "$out/p.csv" "$out/r.json" "${a:-default}" "$rms" <<'PY'

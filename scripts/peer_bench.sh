@@ -7,7 +7,7 @@
 #
 #   LIGHTMAPPER_DIR=path/to/a/lightmapper/checkout bash scripts/peer_bench.sh
 #
-# OURS_ARGS (default empty) is added to our solves, e.g. `--batch 16 --draw-ahead`: several
+# OURS_ARGS (default empty) is added to our solves, e.g. `--batch 16`: several
 # shots to a submission, as the peer draws many hemispheres to a framebuffer.
 # Needs (not installed by setup.sh, which only installs what the tests need): libglfw3-dev,
 # libgl1-mesa-dev, libgl1-mesa-dri, gcc, python3, Xvfb. The example is interactive; the script

@@ -146,9 +146,9 @@ pub(crate) struct SolveArgs {
     /// Draw up to N shots together: the greedy shooters of one state on different polygons, at the first's hemicube resolution and with at least half its power, each into its own tile of one attachment in one submission, then taken in turn, each sending what its node holds by then (1: each shot chosen after the one before it, the paper's method; on lavapipe batches are no faster, docs/results.md) [default: 1].
     #[arg(long, value_name = "N")]
     pub batch: Option<usize>,
-    /// Draw ahead: choose and submit the next batch (--batch, one shot or more) before the one drawn is taken, so the hemicube draws while the CPU decodes and delivers; the next shooters are chosen before that batch delivers (passing over its polygons) and each sends what its node holds when taken (on lavapipe no faster, docs/results.md).
+    /// Do not draw ahead: draw each batch (--batch, one shot or more) when the one before it is taken (the paper's order), instead of choosing and submitting the next once a batch of weak shots is drawn, so that the hemicube draws while the CPU decodes and delivers (the next shooters chosen before that batch delivers, passing over its polygons, each sending what its node holds when taken).
     #[arg(long)]
-    pub draw_ahead: bool,
+    pub no_draw_ahead: bool,
     /// Run everything, leaving nothing out (for comparison with the default).
     #[arg(long)]
     pub no_leave_out: bool,
@@ -190,7 +190,7 @@ impl SolveArgs {
         if let Some(n) = self.batch {
             s.batch = n;
         }
-        s.draw_ahead = self.draw_ahead;
+        s.draw_ahead = !self.no_draw_ahead;
         let accel = [
             self.accel.map(|a| match a {
                 AccelArg::Auto => Acceleration::Auto,

@@ -96,7 +96,7 @@ pub(crate) const NOT_WITH_REFERENCE: [&str; 33] = [
     "refine_strong",
     "piece_shooters",
     "batch",
-    "draw_ahead",
+    "no_draw_ahead",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

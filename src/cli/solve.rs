@@ -41,7 +41,7 @@ pub(crate) const SHAPING: [&str; 25] = [
     "refine_strong",
     "piece_shooters",
     "batch",
-    "draw_ahead",
+    "no_draw_ahead",
     "no_leave_out",
     "floor_shader",
     "no_depth_prepass",

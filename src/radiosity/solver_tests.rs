@@ -831,6 +831,9 @@ fn drawing_ahead_chooses_the_next_shot_before_the_last_is_delivered() {
     let (mut solver, _) = two_lamps(1);
     solver.settings.draw_ahead = true;
     solver.hemicube = ping_pong(0.25).drawing_ahead();
+    // Both lamps weak, as if a shot 64 times stronger than either had come first: only weak
+    // shots are drawn ahead of.
+    solver.reference_power = Some(7.0 * 64.0 * 2.0);
     let log_ahead = solver.hemicube.log();
     // The first step draws shot 0, then chooses and draws shot 1 (square 0 passed over, not
     // yet shot) before taking shot 0; shot 1, taken next, sends what square 1 holds by then,
@@ -854,6 +857,27 @@ fn drawing_ahead_chooses_the_next_shot_before_the_last_is_delivered() {
     solver.run(|_| {}).unwrap();
     assert_eq!(solver.stop_reason(), Some(StopReason::Until));
     assert!(solver.ahead.is_empty() && solver.pending.is_empty());
+}
+
+#[test]
+fn nothing_is_drawn_ahead_of_a_shot_with_a_64th_of_the_first_shots_power() {
+    let e = [1.0, 2.0, 4.0];
+    // The first lamp's shot (7 over the channels) against a first shot's power `reference`:
+    // at 1/64 of it or more it is heavy, and the next is chosen only once it is delivered.
+    for (reference, ahead) in [(None, false), (Some(7.0 * 64.0), false), (Some(7.0 * 64.5), true)] {
+        let (mut solver, _) = two_lamps(1);
+        solver.settings.draw_ahead = true;
+        solver.hemicube = ping_pong(0.25).drawing_ahead();
+        solver.reference_power = reference;
+        let log = solver.hemicube.log();
+        solver.step().unwrap();
+        assert_eq!(log.len(), if ahead { 2 } else { 1 }, "{reference:?}");
+        solver.step().unwrap();
+        assert_eq!(log.len(), 2, "{reference:?}");
+        // Drawn ahead, the second lamp sends what it holds when taken: the same powers.
+        let p: Vec<Rgb> = solver.history.iter().map(|r| r.power).collect();
+        assert_eq!(p, vec![e, e.map(|x| x * 1.125)], "{reference:?}");
+    }
 }
 
 #[test]
