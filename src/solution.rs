@@ -17,13 +17,16 @@
 use crate::error::{Error, Result};
 use crate::radiosity::decode::{DecodeStats, Variant};
 use crate::radiosity::formfactor::AcosMode;
-use crate::radiosity::hemicube::Hemicube;
-use crate::radiosity::hierarchy::{Hierarchy, HierarchySettings, HierarchyStats, MAX_NODES};
-use crate::radiosity::node::{tree_size, MAX_LEVEL, MAX_POLYGONS};
+use crate::radiosity::hemicube::{Hemicube, Shot};
+use crate::radiosity::hierarchy::{
+    Hierarchy, HierarchySettings, HierarchyStats, Shooter, MAX_NODES,
+};
+use crate::radiosity::node::{tree_size, NodeId, MAX_LEVEL, MAX_POLYGONS};
 use crate::radiosity::solver::{
-    Acceleration, LeftOutCounts, ShotRecord, SolveSettings, Solver, StageTimes,
+    Acceleration, ChosenShot, LeftOutCounts, ShotRecord, SolveSettings, Solver, StageTimes,
 };
 use crate::scene::{Polygon, Rgb, Scene};
+use glam::DVec3;
 use std::path::{Path, PathBuf};
 
 /// The file's first eight bytes (PNG-style: a non-ASCII byte, the name, CR LF, ^Z, so text-mode
@@ -33,12 +36,19 @@ pub const MAGIC: [u8; 8] = *b"\x89MRAD\r\n\x1a";
 /// The format version this build reads and writes. Bumped whenever the layout changes, or the
 /// meaning of the saved state does (a solver or hierarchy change that would make a resumed
 /// solve differ from an uninterrupted one).
-pub const VERSION: u32 = 7;
+pub const VERSION: u32 = 8;
+
+/// The oldest version this build reads: version 7 is version 8 without chosen shots (its
+/// reserved header field, now their count, is 0).
+pub const OLDEST_READ: u32 = 7;
+
+/// Most chosen shots a file may record (a batch drawn ahead: [`SolveSettings::MAX_BATCH`]).
+pub const MAX_CHOSEN: u64 = SolveSettings::MAX_BATCH as u64;
 
 /// Most shots a file may record.
 pub const MAX_SHOTS: u64 = 1 << 32;
 
-/// Bytes of the fixed header: magic, version, reserved, two fingerprints, four counts.
+/// Bytes of the fixed header: magic, version, chosen shots, two fingerprints, four counts.
 pub const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8 + 4 * 8;
 /// Bytes of the settings block.
 pub const SETTINGS_BYTES: usize = 50 + 14 + 9 + 9 + 1 + 9 + 1 + 1 + 1 + 1 + 1 + 4 + 1 + 1 + 4 + 1;
@@ -52,6 +62,9 @@ pub const NODE_BYTES: usize = 6 * 8;
 pub const PENDING_BYTES: usize = 3 * 8;
 /// Bytes per shot record.
 pub const SHOT_BYTES: usize = 4 + 1 + 4 + 4 + 8 + 3 * 8 + 8 + 8 + 6 * 8 + 8 + 3 * 3 * 8 + 8;
+/// Bytes per chosen-shot record ([`ChosenShot`]).
+pub const CHOSEN_BYTES: usize =
+    (4 + 1 + 4 + 4 + 3 * 8 + 3 * 8 + 8 + 1) + (1 + 4 + 3 * 8 + 8) + (7 * 3 * 8 + 4 + 8) + 3 * 8 + 2;
 /// Bytes of the trailing checksum.
 pub const CHECKSUM_BYTES: usize = 8;
 
@@ -64,7 +77,7 @@ pub enum SolutionError {
     )]
     Magic { found: Vec<u8> },
     /// Another format version.
-    #[error("format version {found}; this build reads version {VERSION}")]
+    #[error("format version {found}; this build reads versions {OLDEST_READ} to {VERSION}")]
     Version { found: u32 },
     /// The file ends inside `section`.
     #[error("truncated in the {section}: {len} bytes, where its header's counts need {needed}")]
@@ -169,6 +182,8 @@ pub struct SolverState {
     pub times: StageTimes,
     pub left_out: LeftOutCounts,
     pub history: Vec<ShotRecord>,
+    /// The shots chosen and not taken when it stopped, to be taken first on resuming.
+    pub chosen: Vec<ChosenShot>,
 }
 
 /// One polygon's fingerprint: its geometry (corner count, corners, stitches) and its material
@@ -472,7 +487,13 @@ fn read_settings(r: &mut In) -> std::result::Result<SolveSettings, SolutionError
 }
 
 /// The sections of a file with the header's counts, in order, with their sizes.
-fn sections(polygons: u64, nodes: u64, pending: u64, shots: u64) -> [(&'static str, u64); 10] {
+fn sections(
+    polygons: u64,
+    nodes: u64,
+    pending: u64,
+    shots: u64,
+    chosen: u64,
+) -> [(&'static str, u64); 11] {
     [
         ("magic", 8),
         ("version", 4),
@@ -483,6 +504,7 @@ fn sections(polygons: u64, nodes: u64, pending: u64, shots: u64) -> [(&'static s
         ("node radiosity", nodes * NODE_BYTES as u64),
         ("pending radiosity", pending * PENDING_BYTES as u64),
         ("shot history", shots * SHOT_BYTES as u64),
+        ("chosen shots", chosen * CHOSEN_BYTES as u64),
         ("checksum", CHECKSUM_BYTES as u64),
     ]
 }
@@ -543,11 +565,13 @@ impl Solution {
             .map(|p| tree_size(h.depth[p]))
             .sum();
         let shots = self.solver.history.len();
+        let chosen = &self.solver.chosen;
         let size: u64 = sections(
             self.polygons.len() as u64,
             h.b.len() as u64,
             pending as u64,
             shots as u64,
+            chosen.len() as u64,
         )
         .iter()
         .map(|s| s.1)
@@ -555,7 +579,7 @@ impl Solution {
         let mut o = Out(Vec::with_capacity(size as usize));
         o.0.extend_from_slice(&MAGIC);
         o.u32(VERSION);
-        o.u32(0);
+        o.u32(chosen.len() as u32);
         o.u64(self.scene_fingerprint());
         o.u64(settings_fingerprint(&self.settings.hierarchy));
         o.u64(self.polygons.len() as u64);
@@ -647,6 +671,35 @@ impl Solution {
             o.rgb(r.escaped);
             o.f64(r.closure_scale);
         }
+        for c in chosen {
+            let s = &c.shooter;
+            o.u32(s.polygon as u32);
+            o.u8(s.node.level);
+            o.u32(s.node.x);
+            o.u32(s.node.y);
+            o.rgb(s.unshot);
+            o.rgb(s.power);
+            o.f64(s.area);
+            o.u8(s.near_levels);
+            o.flag(c.whole.is_some());
+            let (run, power, area) = c.whole.unwrap_or((0, [0.0; 3], 0.0));
+            o.u32(run as u32);
+            o.rgb(power);
+            o.f64(area);
+            let shot = &c.shot;
+            for v in shot
+                .corners
+                .iter()
+                .chain([&shot.centre, &shot.normal, &shot.tangent])
+            {
+                o.rgb(v.to_array());
+            }
+            o.u32(shot.res);
+            o.f64(shot.area);
+            o.rgb(c.node_centre.to_array());
+            o.flag(c.strong);
+            o.flag(c.heavy);
+        }
         let sum = fnv1a(&o.0);
         o.u64(sum);
         debug_assert_eq!(o.0.len() as u64, size);
@@ -674,13 +727,18 @@ impl Solution {
         }
         let mut r = In { bytes, pos: 8 };
         let version = r.u32()?;
-        if version != VERSION {
+        if !(OLDEST_READ..=VERSION).contains(&version) {
             return Err(SolutionError::Version { found: version });
         }
         if bytes.len() < HEADER_BYTES {
             return Err(short("header", HEADER_BYTES));
         }
-        let _reserved = r.u32()?;
+        let chosen = u64::from(r.u32()?);
+        if version < 8 && chosen != 0 {
+            return Err(SolutionError::invalid(format!(
+                "{chosen} chosen shots in a version {version} file, which has none"
+            )));
+        }
         let (scene_fp, settings_fp) = (r.u64()?, r.u64()?);
         let (polygons, nodes, pending, shots) = (r.u64()?, r.u64()?, r.u64()?, r.u64()?);
         for (what, count, limit) in [
@@ -688,6 +746,7 @@ impl Solution {
             ("node count", nodes, MAX_NODES as u64),
             ("pending node count", pending, nodes),
             ("shot count", shots, MAX_SHOTS),
+            ("chosen shot count", chosen, MAX_CHOSEN),
         ] {
             if count > limit {
                 return Err(SolutionError::Count { what, count, limit });
@@ -702,7 +761,7 @@ impl Solution {
         }
         // Below the limits these products fit a u64 by far; the file must hold all of it
         // before anything is allocated.
-        check_length(len, &sections(polygons, nodes, pending, shots))?;
+        check_length(len, &sections(polygons, nodes, pending, shots, chosen))?;
         let body = &bytes[..bytes.len() - CHECKSUM_BYTES];
         let stored = u64::from_le_bytes(
             bytes[bytes.len() - CHECKSUM_BYTES..]
@@ -714,11 +773,12 @@ impl Solution {
             return Err(SolutionError::Checksum { stored, computed });
         }
         // Counts now bounded by the file's length, so they fit in memory as its bytes do.
-        let (polygons, nodes, pending, shots) = (
+        let (polygons, nodes, pending, shots, chosen) = (
             polygons as usize,
             nodes as usize,
             pending as usize,
             shots as usize,
+            chosen as usize,
         );
 
         let settings = read_settings(&mut r)?;
@@ -869,6 +929,56 @@ impl Solution {
                 closure_scale,
             });
         }
+        let mut chosen_shots = Vec::with_capacity(chosen);
+        for k in 0..chosen {
+            let polygon = r.u32()? as usize;
+            let (level, x, y) = (r.u8()?, r.u32()?, r.u32()?);
+            let side = 1u64 << level.min(63);
+            if polygon >= polygons
+                || level > depth[polygon]
+                || u64::from(x) >= side
+                || u64::from(y) >= side
+            {
+                return Err(SolutionError::invalid(format!(
+                    "chosen shot {k}: polygon {polygon}, node ({x}, {y}) at level {level}"
+                )));
+            }
+            let node = NodeId { level, x, y };
+            let shooter = Shooter {
+                polygon,
+                node,
+                unshot: r.rgb()?,
+                power: r.rgb()?,
+                area: r.f64()?,
+                near_levels: r.u8()?,
+            };
+            let is_whole = r.flag("whole run")?;
+            let (run, power, area) = (r.u32()? as usize, r.rgb()?, r.f64()?);
+            let mut v = [DVec3::ZERO; 7];
+            for p in &mut v {
+                *p = DVec3::from_array(r.rgb()?);
+            }
+            let shot = Shot {
+                polygon,
+                node,
+                corners: [v[0], v[1], v[2], v[3]],
+                centre: v[4],
+                normal: v[5],
+                tangent: v[6],
+                res: r.u32()?,
+                area: r.f64()?,
+            };
+            let node_centre = DVec3::from_array(r.rgb()?);
+            let (strong, heavy) = (r.flag("strong")?, r.flag("heavy")?);
+            chosen_shots.push(ChosenShot {
+                shooter,
+                whole: is_whole.then_some((run, power, area)),
+                shot,
+                node_centre,
+                strong,
+                heavy,
+            });
+        }
         debug_assert_eq!(r.pos, body.len());
         Ok(Solution {
             settings,
@@ -891,6 +1001,7 @@ impl Solution {
                 times,
                 left_out,
                 history,
+                chosen: chosen_shots,
             },
             stop,
             unshot_fraction,

@@ -94,18 +94,37 @@ fn fake(count: usize) -> FakeHemicube<'static> {
 
 use crate::radiosity::hemicube::Shot;
 
+/// A solver of `scene` with the fake, which draws ahead where `s` asks for it.
 fn solver<'s>(scene: &'s Scene, s: &SolveSettings) -> Solver<'s, FakeHemicube<'static>> {
     let h = Hierarchy::new(scene, &s.hierarchy).unwrap();
-    Solver::new(scene, h, fake(scene.polygons.len()), s.clone()).unwrap()
+    let mut f = fake(scene.polygons.len());
+    if s.draw_ahead {
+        f = f.drawing_ahead();
+    }
+    Solver::new(scene, h, f, s.clone()).unwrap()
 }
 
 fn solved(scene: &Scene, s: &SolveSettings, shots: usize) -> Solution {
     let mut s = s.clone();
     s.shots = Some(shots);
     let mut solver = solver(scene, &s);
+    if s.draw_ahead {
+        // Every shot of this small scene carries more than a 64th of the first's power, so
+        // nothing would be drawn ahead: as if a far stronger shot had come first.
+        solver.assume_first_shot_power(1e9);
+    }
     solver.run(|_| {}).unwrap();
     assert_eq!(solver.history.len(), shots);
     Solution::capture(&solver)
+}
+
+/// The first solve of `from` shots or more that stops with a shot chosen ahead of its last
+/// ([`SolveSettings::draw_ahead`]), and its shot count.
+fn solved_with_chosen(scene: &Scene, s: &SolveSettings, from: usize) -> (usize, Solution) {
+    (from..from + 40)
+        .map(|n| (n, solved(scene, s, n)))
+        .find(|(_, sol)| !sol.solver.chosen.is_empty())
+        .expect("a stop with a shot chosen ahead")
 }
 
 fn bits(v: &[Rgb]) -> Vec<[u64; 3]> {
@@ -118,7 +137,7 @@ fn a_file_round_trips_bit_exactly() {
     let mut s = settings(&scene);
     s.accel = Acceleration::Relax;
     s.until = Some(1e-9);
-    let sol = solved(&scene, &s, 7);
+    let (n, sol) = solved_with_chosen(&scene, &s, 7);
     assert!(
         sol.hierarchy.dirty.iter().any(|&d| d),
         "some polygon holds pending dI"
@@ -143,7 +162,10 @@ fn a_file_round_trips_bit_exactly() {
         b.reference_power.map(f64::to_bits)
     );
     assert_eq!(bits(&a.sent_returned), bits(&b.sent_returned));
-    assert_eq!(a.history.len(), 7);
+    assert_eq!(a.history.len(), n);
+    // The shot chosen ahead of the last, kept for a resumed solve.
+    assert_eq!(b.chosen.len(), 1);
+    assert_eq!(a.chosen, b.chosen);
     for (x, y) in a.history.iter().zip(&b.history) {
         // Every field but the links' level histogram and the refined count, which the format
         // does not keep.
@@ -204,23 +226,35 @@ fn every_setting_survives_the_file() {
 #[test]
 fn a_resumed_solve_continues_exactly() {
     let scene = scene();
-    for accel in [
+    for (accel, ahead) in [
         Acceleration::Plain,
         Acceleration::Relax,
         Acceleration::Overshoot,
         Acceleration::Auto,
-    ] {
+    ]
+    .into_iter()
+    .flat_map(|a| [(a, false), (a, true)])
+    {
         let mut s = settings(&scene);
         s.accel = accel;
         s.until = Some(0.0);
-        let half = Solution::from_bytes(&solved(&scene, &s, 12).to_bytes()).unwrap();
-        let whole = solved(&scene, &s, 24);
+        s.draw_ahead = ahead;
+        // Drawing ahead, stopped where the next shot had been chosen before the last was
+        // taken: the resumed solve takes that one first.
+        let (n, half) = if ahead {
+            solved_with_chosen(&scene, &s, 12)
+        } else {
+            (12, solved(&scene, &s, 12))
+        };
+        assert_eq!(half.solver.chosen.len(), usize::from(ahead), "{accel:?}");
+        let half = Solution::from_bytes(&half.to_bytes()).unwrap();
+        let whole = solved(&scene, &s, 2 * n);
 
         let mut resumed_settings = half.settings.clone();
-        resumed_settings.shots = Some(24);
+        resumed_settings.shots = Some(2 * n);
         let mut resumed = solver(&scene, &resumed_settings);
         half.restore_into(&mut resumed).unwrap();
-        assert_eq!(resumed.history.len(), 12);
+        assert_eq!(resumed.history.len(), n);
         resumed.run(|_| {}).unwrap();
         let again = Solution::capture(&resumed);
         // Everything but the push-pull seconds (a timing) is equal.
@@ -230,7 +264,7 @@ fn a_resumed_solve_continues_exactly() {
         };
         assert!(
             untimed(&again.hierarchy) == untimed(&whole.hierarchy),
-            "{accel:?}"
+            "{accel:?} {ahead}"
         );
         assert_eq!(
             bits(&again.hierarchy.b),
@@ -242,7 +276,7 @@ fn a_resumed_solve_continues_exactly() {
             bits(&whole.solver.sent_returned),
             "{accel:?}"
         );
-        assert_eq!(again.shots(), 24);
+        assert_eq!(again.shots(), 2 * n);
         let res = |s: &Solution| s.solver.history.iter().map(|r| r.res).collect::<Vec<_>>();
         assert_eq!(res(&again), res(&whole), "{accel:?}: resolutions");
         // Restoring twice is refused: the solver has shot.
@@ -290,6 +324,35 @@ fn wrong_magic_and_version_are_named() {
             .to_string()
             .contains(&format!("version {v}")));
     }
+}
+
+#[test]
+fn a_version_7_file_reads_as_one_without_chosen_shots() {
+    let scene = scene();
+    let mut s = settings(&scene);
+    s.draw_ahead = false;
+    let sol = solved(&scene, &s, 5);
+    assert!(sol.solver.chosen.is_empty());
+    let mut b = sol.to_bytes();
+    b[8..12].copy_from_slice(&7u32.to_le_bytes());
+    // The checksum covers the version.
+    let n = b.len() - 8;
+    let sum = fnv1a(&b[..n]);
+    b[n..].copy_from_slice(&sum.to_le_bytes());
+    let back = Solution::from_bytes(&b).unwrap();
+    assert_eq!(back.hierarchy, sol.hierarchy);
+    assert!(back.solver.chosen.is_empty());
+    // Version 7 had no chosen shots: a count there is refused.
+    let (_, ahead) = solved_with_chosen(&scene, &settings(&scene), 7);
+    let mut b = ahead.to_bytes();
+    b[8..12].copy_from_slice(&7u32.to_le_bytes());
+    let n = b.len() - 8;
+    let sum = fnv1a(&b[..n]);
+    b[n..].copy_from_slice(&sum.to_le_bytes());
+    assert!(matches!(
+        Solution::from_bytes(&b),
+        Err(SolutionError::Invalid { .. })
+    ));
 }
 
 #[test]
@@ -383,6 +446,18 @@ fn huge_counts_are_refused_before_allocating() {
             ..
         })
     ));
+    // The chosen shots' count (a u32 at 12): beyond its limit, and within it past the file.
+    for (value, refused) in [(u32::MAX, true), (MAX_CHOSEN as u32 + 1, true), (9, false)] {
+        let mut b = good.clone();
+        b[12..16].copy_from_slice(&value.to_le_bytes());
+        match Solution::from_bytes(&b) {
+            Err(SolutionError::Count { what, count, .. }) if refused => {
+                assert_eq!((what, count), ("chosen shot count", u64::from(value)));
+            }
+            Err(SolutionError::Trailing { .. } | SolutionError::Truncated { .. }) if !refused => {}
+            other => panic!("chosen = {value}: {other:?}"),
+        }
+    }
 }
 
 #[test]

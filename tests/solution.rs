@@ -37,11 +37,17 @@ fn small_box() -> (Scene, SolveSettings) {
 
 /// 500 shots, saved to bytes and read back, resumed to 1,000 in a new session: every leaf's
 /// radiosity equals that of 1,000 shots in one session (to round-off; in fact to the bit, as
-/// the same shots are taken in the same order from the same state).
+/// the same shots are taken in the same order from the same state). The 500th shot is weak, so
+/// the next was chosen before it was taken (drawing ahead, the default), and the file keeps
+/// that choice for the resumed solve; the same without drawing ahead.
 #[test]
 fn resuming_500_shots_to_1000_equals_an_uninterrupted_solve() {
-    let (scene, s) = small_box();
-    resume_equals_uninterrupted(&scene, s, 500, 1000);
+    let (scene, mut s) = small_box();
+    for ahead in [true, false] {
+        s.draw_ahead = ahead;
+        let (_, chosen) = resume_equals_uninterrupted(&scene, s.clone(), 500, 1000);
+        assert_eq!(chosen, usize::from(ahead));
+    }
 }
 
 /// The same with a cut polygon's pieces shot together: a 6 x 1 x 0.6 box whose long faces are
@@ -61,7 +67,7 @@ fn resuming_a_solve_with_runs_of_pieces_equals_an_uninterrupted_solve() {
         scene.polygons.len() > loaded.polygons.len(),
         "the long faces are cut"
     );
-    let history = resume_equals_uninterrupted(&scene, s, 100, 200);
+    let (history, _) = resume_equals_uninterrupted(&scene, s, 100, 200);
     assert!(
         history.iter().any(|&(_, _, pieces, _, _)| pieces > 1),
         "runs were shot"
@@ -70,13 +76,14 @@ fn resuming_a_solve_with_runs_of_pieces_equals_an_uninterrupted_solve() {
 
 /// Solves `first` shots, saves them to bytes, reads them back and resumes to `total` in a new
 /// session, and checks shot for shot and leaf for leaf against `total` shots in one session.
-/// Returns the shots as (polygon, level, pieces, resolution, links).
+/// Returns the shots as (polygon, level, pieces, resolution, links), and how many shots the
+/// file kept chosen and not taken.
 fn resume_equals_uninterrupted(
     scene: &Scene,
     mut s: SolveSettings,
     first: usize,
     total: usize,
-) -> Vec<(usize, u8, u32, u32, usize)> {
+) -> (Vec<(usize, u8, u32, u32, usize)>, usize) {
     let gpu = gpu();
     s.shots = Some(first);
     let mut session = Session::new(&gpu, scene, &s).unwrap();
@@ -120,7 +127,7 @@ fn resume_equals_uninterrupted(
     }
     println!("resumed vs uninterrupted: largest relative leaf difference {worst:e}");
     assert_clean(&gpu);
-    shots(&whole.report)
+    (shots(&whole.report), saved.solver.chosen.len())
 }
 
 /// The command line's resume: 6 shots saved, resumed to 12, equal to 12 shots at once; the
@@ -350,7 +357,8 @@ fn solutions_that_do_not_fit_are_refused_and_nothing_is_written() {
             &cornell,
             &version,
             &format!(
-                "format version {next}; this build reads version {}",
+                "format version {next}; this build reads versions {} to {}",
+                miprad::solution::OLDEST_READ,
                 miprad::solution::VERSION
             ),
         ),

@@ -14,7 +14,7 @@ use glam::{DMat4, DVec3, DVec4};
 use std::f64::consts::PI;
 
 /// What one shot asks of the hemicube.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Shot {
     pub polygon: usize,
     pub node: NodeId,

@@ -121,6 +121,53 @@ struct Pending {
     heavy: bool,
 }
 
+/// A shot chosen and not taken when a solve stopped (the batch chosen ahead of the last one
+/// taken, [`SolveSettings::draw_ahead`]): what a saved solve keeps of it
+/// ([`Solver::export_state`]), so that a resumed solve takes it first, as the solve that never
+/// stopped did, instead of choosing from the state after the last shot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChosenShot {
+    pub shooter: Shooter,
+    /// Its run of pieces shot together: the run's index, its power and area when chosen.
+    pub whole: Option<(usize, Rgb, f64)>,
+    pub shot: Shot,
+    /// The shooting node's centre (the shot's may be its power's centroid).
+    pub node_centre: glam::DVec3,
+    pub strong: bool,
+    pub heavy: bool,
+}
+
+impl Pending {
+    fn chosen(&self) -> ChosenShot {
+        ChosenShot {
+            shooter: self.shooter,
+            whole: self.whole.as_ref().map(|w| (w.run, w.power, w.area)),
+            shot: self.shot.clone(),
+            node_centre: self.node_centre,
+            strong: self.strong,
+            heavy: self.heavy,
+        }
+    }
+
+    /// A restored [`ChosenShot`], still to be drawn (its seconds start now).
+    fn restored(c: ChosenShot) -> Pending {
+        Pending {
+            start: Instant::now(),
+            select_s: 0.0,
+            push_pull_s: 0.0,
+            shooter: c.shooter,
+            whole: c
+                .whole
+                .map(|(run, power, area)| WholeCut { run, power, area }),
+            shot: c.shot,
+            node_centre: c.node_centre,
+            drawn: None,
+            strong: c.strong,
+            heavy: c.heavy,
+        }
+    }
+}
+
 /// A shot drawn in a batch: its pixels' place in the solver's `batch_pixels` (the `index`-th
 /// shot's), its culling, and its shares of the batch's seconds.
 struct Drawn {
@@ -538,6 +585,9 @@ pub struct Solver<'s, H: Hemicube> {
     batch_pixels: Vec<[f32; 4]>,
     /// The batch in flight ([`SolveSettings::draw_ahead`]).
     ahead: Vec<Pending>,
+    /// The batch chosen ahead and not drawn or not taken when the solve stopped (or restored
+    /// from a saved solve's [`ChosenShot`]s): the first drawn when the solve goes on.
+    parked: Vec<Pending>,
     /// Per polygon, whether a shooter of the batch being chosen holds it (reused).
     excluded: Vec<bool>,
 }
@@ -619,6 +669,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             pending: std::collections::VecDeque::new(),
             batch_pixels: Vec::new(),
             ahead: Vec::new(),
+            parked: Vec::new(),
             excluded: Vec::new(),
         })
     }
@@ -839,7 +890,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         if self.done() {
             // The rest of the batch, and the one drawn ahead, were chosen from a state the
             // stop has now judged enough.
-            self.drop_chosen()?;
+            self.park_chosen()?;
         }
         Ok(self.history.last())
     }
@@ -996,7 +1047,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let mut excluded = std::mem::take(&mut self.excluded);
         excluded.clear();
         excluded.resize(self.scene.polygons.len(), false);
-        for p in self.pending.iter().chain(&self.ahead) {
+        for p in self.pending.iter().chain(&self.ahead).chain(&self.parked) {
             self.exclude_run(&mut excluded, p);
         }
         let sends = self.sends(shooter, &excluded);
@@ -1056,6 +1107,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
             .settings
             .shot_limit()
             .saturating_sub(self.history.len() + self.pending.len() + taken.len());
+        // At the shot limit the batch that would be drawn ahead of `taken` is still chosen (to
+        // be parked, [`Solver::draw_ahead`]), as a solve with more shots to go chooses it.
+        let left = if left == 0 && !taken.is_empty() {
+            usize::MAX
+        } else {
+            left
+        };
         // Nothing is drawn ahead of a heavy shot ([`SolveSettings::draw_ahead`]): the light's
         // shots and the first bounces move too much power for the next choice to be made
         // without them (the Cornell box took 18 % more shots when they were).
@@ -1152,12 +1210,15 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         if self.settings.draw_ahead && self.hemicube.draws_ahead() {
             return self.draw_ahead();
         }
-        let mut batch = self.choose_batch(&[]);
+        // A parked batch was chosen before the last shot was taken: drawn as a batch, so that
+        // each of its shots sends what its node holds when taken.
+        let parked = !self.parked.is_empty();
+        let mut batch = self.parked_or_chosen();
         if batch.is_empty() {
             self.stopped = Some(StopReason::NothingToShoot);
             return Ok(false);
         }
-        if batch.len() == 1 {
+        if batch.len() == 1 && !parked {
             self.pending.extend(batch);
             return Ok(true);
         }
@@ -1175,7 +1236,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// it, so the hemicube draws it while this one's shots are decoded and delivered.
     fn draw_ahead(&mut self) -> Result<bool> {
         if self.ahead.is_empty() {
-            let mut batch = self.choose_batch(&[]);
+            let mut batch = self.parked_or_chosen();
             if batch.is_empty() {
                 self.stopped = Some(StopReason::NothingToShoot);
                 return Ok(false);
@@ -1191,23 +1252,58 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let render_s = t.elapsed().as_secs_f64();
         let mut next = self.choose_batch(&batch);
         if !next.is_empty() {
-            let shots = self.batch_shots(&mut next);
-            self.hemicube.submit_batch(&shots)?;
-            self.ahead = next;
+            let left = self
+                .settings
+                .shot_limit()
+                .saturating_sub(self.history.len() + batch.len());
+            if left == 0 {
+                // Chosen at the shot limit, as a solve with shots to go chooses it, and kept
+                // for a resumed solve, not drawn.
+                self.parked = next;
+            } else {
+                let shots = self.batch_shots(&mut next);
+                self.hemicube.submit_batch(&shots)?;
+                self.ahead = next;
+            }
         }
         self.queue_drawn(batch, render_s, timing);
         Ok(true)
     }
 
-    /// Drops the batches chosen and not taken, waiting for the one in flight: their shooters
-    /// were not marked, so nothing is lost.
-    fn drop_chosen(&mut self) -> Result<()> {
+    /// The batch parked when the solve last stopped (at most the shots left of it), or else a
+    /// new one ([`Solver::choose_batch`]).
+    fn parked_or_chosen(&mut self) -> Vec<Pending> {
+        if self.parked.is_empty() {
+            return self.choose_batch(&[]);
+        }
+        let left = self
+            .settings
+            .shot_limit()
+            .saturating_sub(self.history.len());
+        let mut batch = std::mem::take(&mut self.parked);
+        batch.truncate(left.max(1));
+        batch
+    }
+
+    /// At a stop: parks the batch drawn ahead (waiting for it: its pixels are drawn again when
+    /// the solve goes on), so that a solve that goes on, or is saved and resumed, takes it
+    /// next as one that had not stopped would. The rest of a batch being taken is dropped
+    /// (its pixels went with that batch), and with it what was chosen ahead of it. Their
+    /// shooters were not marked, so nothing is lost.
+    fn park_chosen(&mut self) -> Result<()> {
+        let rest_dropped = !self.pending.is_empty();
         self.pending.clear();
         if !self.ahead.is_empty() {
-            self.ahead.clear();
             // Nothing pending reads the pixels of the last batch any more.
             self.batch_pixels.clear();
             self.hemicube.collect_batch(&mut self.batch_pixels)?;
+            self.parked = std::mem::take(&mut self.ahead);
+            for p in &mut self.parked {
+                p.drawn = None;
+            }
+        }
+        if rest_dropped {
+            self.parked.clear();
         }
         Ok(())
     }
@@ -1660,7 +1756,20 @@ impl<H: Hemicube> Solver<'_, H> {
             times: self.times,
             left_out: self.left_out,
             history: self.history.clone(),
+            chosen: self
+                .parked
+                .iter()
+                .chain(&self.ahead)
+                .map(Pending::chosen)
+                .collect(),
         }
+    }
+
+    /// Tests: the first shot's power taken as `power` before any shot, so that every shot
+    /// below a 64th of it is weak ([`SolveSettings::draw_ahead`]).
+    #[cfg(test)]
+    pub(crate) fn assume_first_shot_power(&mut self, power: f64) {
+        self.reference_power = Some(power);
     }
 
     /// Restores `state` (from [`Solver::export_state`] of a solve of the same scene and
@@ -1681,11 +1790,44 @@ impl<H: Hemicube> Solver<'_, H> {
                 r.index, r.polygon
             )));
         }
+        for c in &state.chosen {
+            let p = c.shooter.polygon;
+            if p >= count || c.shot.polygon != p {
+                return Err(Error::Mismatch(format!(
+                    "a saved chosen shot names polygon {p}, the scene has {count}"
+                )));
+            }
+            let n = c.shooter.node;
+            let side = 1u64 << n.level.min(63);
+            if n.level > self.hierarchy.depth(p)
+                || u64::from(n.x) >= side
+                || u64::from(n.y) >= side
+                || c.shot.node != n
+            {
+                return Err(Error::Mismatch(format!(
+                    "a saved chosen shot names node ({}, {}) at level {} of polygon {p}, which \
+                     is {} levels deep",
+                    n.x,
+                    n.y,
+                    n.level,
+                    self.hierarchy.depth(p)
+                )));
+            }
+            if let Some((run, _, _)) = c.whole {
+                if self.runs.get(run).is_none_or(|r| !r.pieces.contains(&p)) {
+                    return Err(Error::Mismatch(format!(
+                        "a saved chosen shot of polygon {p} names run {run}, which does not \
+                         hold it"
+                    )));
+                }
+            }
+        }
         self.reference_power = state.reference_power;
         self.sent_returned = state.sent_returned;
         self.times = state.times;
         self.left_out = state.left_out;
         self.history = state.history;
+        self.parked = state.chosen.into_iter().map(Pending::restored).collect();
         self.measure_stop();
         Ok(())
     }

@@ -864,7 +864,11 @@ fn nothing_is_drawn_ahead_of_a_shot_with_a_64th_of_the_first_shots_power() {
     let e = [1.0, 2.0, 4.0];
     // The first lamp's shot (7 over the channels) against a first shot's power `reference`:
     // at 1/64 of it or more it is heavy, and the next is chosen only once it is delivered.
-    for (reference, ahead) in [(None, false), (Some(7.0 * 64.0), false), (Some(7.0 * 64.5), true)] {
+    for (reference, ahead) in [
+        (None, false),
+        (Some(7.0 * 64.0), false),
+        (Some(7.0 * 64.5), true),
+    ] {
         let (mut solver, _) = two_lamps(1);
         solver.settings.draw_ahead = true;
         solver.hemicube = ping_pong(0.25).drawing_ahead();
