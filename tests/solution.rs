@@ -74,6 +74,9 @@ fn resuming_a_solve_with_runs_of_pieces_equals_an_uninterrupted_solve() {
     );
 }
 
+/// A shot as the resume tests compare it: (polygon, level, pieces, resolution, links).
+type ShotKey = (usize, u8, u32, u32, usize);
+
 /// Solves `first` shots, saves them to bytes, reads them back and resumes to `total` in a new
 /// session, and checks shot for shot and leaf for leaf against `total` shots in one session.
 /// Returns the shots as (polygon, level, pieces, resolution, links), and how many shots the
@@ -83,7 +86,7 @@ fn resume_equals_uninterrupted(
     mut s: SolveSettings,
     first: usize,
     total: usize,
-) -> (Vec<(usize, u8, u32, u32, usize)>, usize) {
+) -> (Vec<ShotKey>, usize) {
     let gpu = gpu();
     s.shots = Some(first);
     let mut session = Session::new(&gpu, scene, &s).unwrap();
