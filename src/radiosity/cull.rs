@@ -36,13 +36,16 @@ impl Culling {
         let mut distance_sq = vec![f32::INFINITY; scene.polygons.len()];
         let mut face_polygons: [Vec<u32>; 5] = Default::default();
         for (i, p) in scene.polygons.iter().enumerate() {
-            let frame = p.corners.map(|q| {
-                let d = q - c;
-                (d.dot(t), d.dot(b), d.dot(n))
-            });
-            if !frame.iter().any(|&(_, _, z)| z > eps) {
+            // Heights above the shooter's plane first: most polygons of a large scene lie
+            // behind it, and need no more.
+            let z = p.corners.map(|q| (q - c).dot(n));
+            if !z.iter().any(|&z| z > eps) {
                 continue;
             }
+            let frame = std::array::from_fn::<_, 4, _>(|k| {
+                let d = p.corners[k] - c;
+                (d.dot(t), d.dot(b), z[k])
+            });
             polygons.push(i as u32);
             distance_sq[i] = (p.centre() - c).length_squared() as f32;
             // Per face, the polygon unless it lies wholly outside one of its frustum's planes.
