@@ -327,6 +327,32 @@ fn wrong_magic_and_version_are_named() {
 }
 
 #[test]
+fn a_chosen_shot_the_scene_cannot_hold_is_refused_on_restoring() {
+    let scene = scene();
+    let s = settings(&scene);
+    let (_, sol) = solved_with_chosen(&scene, &s, 7);
+    let bad = |f: &dyn Fn(&mut crate::radiosity::solver::ChosenShot)| {
+        let mut b = sol.clone();
+        f(&mut b.solver.chosen[0]);
+        let mut fresh = solver(&scene, &b.settings);
+        b.restore_into(&mut fresh).unwrap_err().to_string()
+    };
+    let polygons = scene.polygons.len();
+    let e = bad(&|c| c.shooter.polygon = polygons);
+    assert!(e.contains(&format!("names polygon {polygons}")), "{e}");
+    let e = bad(&|c| c.shot.polygon = (c.shooter.polygon + 1) % polygons);
+    assert!(e.contains("draws its hemicube from polygon"), "{e}");
+    let e = bad(&|c| {
+        c.shooter.node = NodeId::new(12, 0, 0);
+        c.shot.node = c.shooter.node;
+    });
+    assert!(e.contains("at level 12"), "{e}");
+    // Untouched, it restores.
+    let mut fresh = solver(&scene, &sol.settings);
+    sol.clone().restore_into(&mut fresh).unwrap();
+}
+
+#[test]
 fn a_version_7_file_reads_as_one_without_chosen_shots() {
     let scene = scene();
     let mut s = settings(&scene);

@@ -888,8 +888,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         };
         self.take(p)?;
         if self.done() {
-            // The rest of the batch, and the one drawn ahead, were chosen from a state the
-            // stop has now judged enough.
+            // The batch drawn ahead waits for a solve that goes on ([`Solver::park_chosen`]).
             self.park_chosen()?;
         }
         Ok(self.history.last())
@@ -1792,9 +1791,15 @@ impl<H: Hemicube> Solver<'_, H> {
         }
         for c in &state.chosen {
             let p = c.shooter.polygon;
-            if p >= count || c.shot.polygon != p {
+            if p >= count {
                 return Err(Error::Mismatch(format!(
                     "a saved chosen shot names polygon {p}, the scene has {count}"
+                )));
+            }
+            if c.shot.polygon != p {
+                return Err(Error::Mismatch(format!(
+                    "a saved chosen shot of polygon {p} draws its hemicube from polygon {}",
+                    c.shot.polygon
                 )));
             }
             let n = c.shooter.node;
