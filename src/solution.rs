@@ -24,6 +24,7 @@ use crate::radiosity::hierarchy::{
 use crate::radiosity::node::{tree_size, NodeId, MAX_LEVEL, MAX_POLYGONS};
 use crate::radiosity::solver::{
     Acceleration, ChosenShot, LeftOutCounts, ShotRecord, SolveSettings, Solver, StageTimes,
+    WholeCut,
 };
 use crate::scene::{Polygon, Rgb, Scene};
 use glam::DVec3;
@@ -682,10 +683,14 @@ impl Solution {
             o.f64(s.area);
             o.u8(s.near_levels);
             o.flag(c.whole.is_some());
-            let (run, power, area) = c.whole.unwrap_or((0, [0.0; 3], 0.0));
-            o.u32(run as u32);
-            o.rgb(power);
-            o.f64(area);
+            let w = c.whole.unwrap_or(WholeCut {
+                run: 0,
+                power: [0.0; 3],
+                area: 0.0,
+            });
+            o.u32(w.run as u32);
+            o.rgb(w.power);
+            o.f64(w.area);
             let shot = &c.shot;
             for v in shot
                 .corners
@@ -972,7 +977,7 @@ impl Solution {
             let (strong, heavy) = (r.flag("strong")?, r.flag("heavy")?);
             chosen_shots.push(ChosenShot {
                 shooter,
-                whole: is_whole.then_some((run, power, area)),
+                whole: is_whole.then_some(WholeCut { run, power, area }),
                 shot,
                 node_centre,
                 strong,

@@ -94,10 +94,11 @@ pub struct SolveSettings {
 
 /// A run of a cut polygon's pieces shot together ([`SolveSettings::whole_cuts`]): the run
 /// (an index into the solver's runs) and its pieces' unshot power and area together.
-struct WholeCut {
-    run: usize,
-    power: Rgb,
-    area: f64,
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WholeCut {
+    pub run: usize,
+    pub power: Rgb,
+    pub area: f64,
 }
 
 /// A shot chosen ([`Solver::select`]) and not yet taken ([`Solver::take`]).
@@ -128,8 +129,8 @@ struct Pending {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChosenShot {
     pub shooter: Shooter,
-    /// Its run of pieces shot together: the run's index, its power and area when chosen.
-    pub whole: Option<(usize, Rgb, f64)>,
+    /// Its run of pieces shot together, with their power and area when chosen.
+    pub whole: Option<WholeCut>,
     pub shot: Shot,
     /// The shooting node's centre (the shot's may be its power's centroid).
     pub node_centre: glam::DVec3,
@@ -141,7 +142,7 @@ impl Pending {
     fn chosen(&self) -> ChosenShot {
         ChosenShot {
             shooter: self.shooter,
-            whole: self.whole.as_ref().map(|w| (w.run, w.power, w.area)),
+            whole: self.whole,
             shot: self.shot.clone(),
             node_centre: self.node_centre,
             strong: self.strong,
@@ -156,9 +157,7 @@ impl Pending {
             select_s: 0.0,
             push_pull_s: 0.0,
             shooter: c.shooter,
-            whole: c
-                .whole
-                .map(|(run, power, area)| WholeCut { run, power, area }),
+            whole: c.whole,
             shot: c.shot,
             node_centre: c.node_centre,
             drawn: None,
@@ -955,11 +954,12 @@ impl<'s, H: Hemicube> Solver<'s, H> {
 
     /// What a shot of `shooter` sends, decided when it is taken: `[db, residual,
     /// uniform_extra]`, the radiosity sent, what the shooter keeps, and the part of `db` sent
-    /// uniformly over the node (an overshoot's ambient share). The polygons `excluded` marks (those of the shots chosen and not
-    /// yet taken: the rest of the batch, the batch drawn ahead) are left out of the ambient
-    /// unshot radiosity an overshoot shares out: their power is about to be shot, and the
-    /// greedy choice would have shot it first (a wall chosen while the light's shot is drawn
-    /// ahead would otherwise send a share of the light's emission from a coarse hemicube).
+    /// uniformly over the node (an overshoot's ambient share). The polygons `excluded` marks
+    /// (those of the shots chosen and not yet taken: the rest of the batch, the batch drawn
+    /// ahead, the one parked) are left out of the ambient unshot radiosity an overshoot shares
+    /// out: their power is about to be shot, and the greedy choice would have shot it first (a
+    /// wall chosen while the light's shot is drawn ahead would otherwise send a share of the
+    /// light's emission from a coarse hemicube).
     fn sends(&self, shooter: &Shooter, excluded: &[bool]) -> [Rgb; 3] {
         // What the shooter sends: its unshot radiosity, plus, per channel, what the
         // acceleration shoots ahead ([`Acceleration`]); the shooter keeps minus that.
@@ -1102,10 +1102,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// Empty when nothing (else) is left to shoot, no shot is left, or `taken` holds a heavy
     /// shot.
     fn choose_batch(&mut self, taken: &[Pending]) -> Vec<Pending> {
-        let left = self
-            .settings
-            .shot_limit()
-            .saturating_sub(self.history.len() + self.pending.len() + taken.len());
+        let left = self.shots_left(self.pending.len() + taken.len());
         // At the shot limit the batch that would be drawn ahead of `taken` is still chosen (to
         // be parked, [`Solver::draw_ahead`]), as a solve with more shots to go chooses it.
         let left = if left == 0 && !taken.is_empty() {
@@ -1251,11 +1248,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         let render_s = t.elapsed().as_secs_f64();
         let mut next = self.choose_batch(&batch);
         if !next.is_empty() {
-            let left = self
-                .settings
-                .shot_limit()
-                .saturating_sub(self.history.len() + batch.len());
-            if left == 0 {
+            if self.shots_left(batch.len()) == 0 {
                 // Chosen at the shot limit, as a solve with shots to go chooses it, and kept
                 // for a resumed solve, not drawn.
                 self.parked = next;
@@ -1275,13 +1268,17 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         if self.parked.is_empty() {
             return self.choose_batch(&[]);
         }
-        let left = self
-            .settings
-            .shot_limit()
-            .saturating_sub(self.history.len());
+        let left = self.shots_left(0);
         let mut batch = std::mem::take(&mut self.parked);
         batch.truncate(left.max(1));
         batch
+    }
+
+    /// Shots the shot limit leaves after those taken and `chosen` more.
+    fn shots_left(&self, chosen: usize) -> usize {
+        self.settings
+            .shot_limit()
+            .saturating_sub(self.history.len() + chosen)
     }
 
     /// At a stop: parks the batch drawn ahead (waiting for it: its pixels are drawn again when
@@ -1818,7 +1815,7 @@ impl<H: Hemicube> Solver<'_, H> {
                     self.hierarchy.depth(p)
                 )));
             }
-            if let Some((run, _, _)) = c.whole {
+            if let Some(WholeCut { run, .. }) = c.whole {
                 if self.runs.get(run).is_none_or(|r| !r.pieces.contains(&p)) {
                     return Err(Error::Mismatch(format!(
                         "a saved chosen shot of polygon {p} names run {run}, which does not \
