@@ -212,3 +212,86 @@ fn auto_does_not_relax_an_open_corridor() {
     assert_eq!(omega, [1.0; 3]);
     assert!(solved.report.stop.max_closure_error < 1e-9);
 }
+
+/// Overshooting converges to what plain shooting converges to, in the corners too. The white
+/// Cornell box (scenes/white: the Cornell box with every wall white, so its corners pass light
+/// back and forth in every channel), the default settings with the default acceleration and
+/// with plain shooting, each to unshot 1e-3 counted per leaf: every node of level 3 (8 x 8 to
+/// a wall, 7 cm) within `TOLERANCE` of plain shooting's, where plain shooting
+/// gives it at least a tenth of the scene's mean and no shadow's edge crosses it. A node whose
+/// unshot power was mostly fresh power and debts cancelling used to be shot whole, the net
+/// from one point, so that some leaves' fresh power paid other leaves' debts through the wrong
+/// transport: the left wall's top front corner came out 14 % darker than with plain shooting
+/// (the largest such node; 20 % on the path-traced reference's patches of the ceiling there).
+#[test]
+fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
+    // Measured: 4.75 % (the tall block's top row; the two solves' shot orders and links
+    // differ, so their discretisation errors do too); with the shot whole, 14.0 %.
+    const TOLERANCE: f64 = 0.06;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/white/white.obj");
+    let loaded = Scene::load(std::path::Path::new(path)).unwrap();
+    let mut s = SolveSettings::for_scene(&loaded);
+    s.until = Some(1e-3);
+    let scene = miprad::session::mesh(&loaded, &s);
+    let gpu = gpu();
+    let auto = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();
+    s.accel = Acceleration::Plain;
+    let plain = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();
+    assert_clean(&gpu);
+    let (a, b) = (&auto.hierarchy, &plain.hierarchy);
+    let sum = |c: [f64; 3]| c[0] + c[1] + c[2];
+    let (mut total, mut area) = (0.0, 0.0);
+    for p in 0..scene.polygons.len() {
+        let root = miprad::radiosity::node::NodeId::ROOT;
+        total += b.area(p, root) * sum(b.radiosity(p, root));
+        area += b.area(p, root);
+    }
+    let mean = total / area;
+    let mut worst = (0.0f64, 0, miprad::radiosity::node::NodeId::ROOT);
+    for p in 0..scene.polygons.len() {
+        if scene.polygons[p].is_emitter() {
+            continue;
+        }
+        let level = b.depth(p).min(3);
+        let shift = b.depth(p) - level;
+        let n = 1usize << level;
+        // Per node, its leaves' least and greatest radiosity in plain shooting's answer.
+        let mut range = vec![(f64::INFINITY, 0.0f64); n * n];
+        for (leaf, v) in b.leaves(p) {
+            let r = &mut range[(leaf.y >> shift) as usize * n + (leaf.x >> shift) as usize];
+            *r = (r.0.min(sum(v)), r.1.max(sum(v)));
+        }
+        for y in 0..n {
+            for x in 0..n {
+                let node = miprad::radiosity::node::NodeId::new(level, x as u32, y as u32);
+                let theirs = sum(b.radiosity(p, node));
+                let (lo, hi) = range[y * n + x];
+                // Dark nodes, and nodes a shadow's or a lamp's edge crosses (their leaves a
+                // factor of 2 apart), where two solves' links differ by more than their
+                // acceleration: the ceiling's nodes round the light came out 4-7 % apart.
+                if theirs < 0.1 * mean || lo < 0.5 * hi {
+                    continue;
+                }
+                let d = (sum(a.radiosity(p, node)) / theirs - 1.0).abs();
+                if d > worst.0 {
+                    worst = (d, p, node);
+                }
+            }
+        }
+    }
+    println!(
+        "white box, default against plain: worst node {:.2} % (polygon {}, {:?}); shots {} / {}",
+        100.0 * worst.0,
+        worst.1,
+        worst.2,
+        auto.report.shots,
+        plain.report.shots
+    );
+    assert!(
+        worst.0 <= TOLERANCE,
+        "polygon {} node {:?}: {:.1} % off plain shooting",
+        worst.1,
+        worst.2,
+        100.0 * worst.0
+    );
+}

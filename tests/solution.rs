@@ -35,19 +35,38 @@ fn small_box() -> (Scene, SolveSettings) {
     (scene, s)
 }
 
-/// 500 shots, saved to bytes and read back, resumed to 1,000 in a new session: every leaf's
-/// radiosity equals that of 1,000 shots in one session (to round-off; in fact to the bit, as
-/// the same shots are taken in the same order from the same state). The 500th shot is weak, so
-/// the next was chosen before it was taken (drawing ahead, the default), and the file keeps
-/// that choice for the resumed solve; the same without drawing ahead.
+/// About 500 shots, saved to bytes and read back, resumed to 1,000 in a new session: every
+/// leaf's radiosity equals that of 1,000 shots in one session (to round-off; in fact to the
+/// bit, as the same shots are taken in the same order from the same state). The split is the
+/// first count from 500 whose last shot is weak, so that the next was chosen before it was
+/// taken (drawing ahead, the default), and the file keeps that choice for the resumed solve;
+/// the same split without drawing ahead.
 #[test]
 fn resuming_500_shots_to_1000_equals_an_uninterrupted_solve() {
     let (scene, mut s) = small_box();
+    let first = first_count_with_a_chosen_shot(&scene, &s, 500);
     for ahead in [true, false] {
         s.draw_ahead = ahead;
-        let (_, chosen) = resume_equals_uninterrupted(&scene, s.clone(), 500, 1000);
+        let (_, chosen) = resume_equals_uninterrupted(&scene, s.clone(), first, 1000);
         assert_eq!(chosen, usize::from(ahead));
     }
+}
+
+/// The first shot count from `from` (within 32) after which a solve with drawing ahead holds
+/// a shot chosen and not taken: one whose last shot was weak.
+fn first_count_with_a_chosen_shot(scene: &Scene, s: &SolveSettings, from: usize) -> usize {
+    let gpu = gpu();
+    let mut s = s.clone();
+    s.draw_ahead = true;
+    for first in from..from + 32 {
+        s.shots = Some(first);
+        let mut session = Session::new(&gpu, scene, &s).unwrap();
+        session.run(|_| {}).unwrap();
+        if !session.solution().solver.chosen.is_empty() {
+            return first;
+        }
+    }
+    panic!("no weak shot among shots {from}..{}", from + 32);
 }
 
 /// The same with a cut polygon's pieces shot together: a 6 x 1 x 0.6 box whose long faces are

@@ -847,7 +847,9 @@ impl Hierarchy {
                 && self
                     .near
                     .node_is_near(p, node, self.area[self.global_index(p, node)].sqrt());
-            if power < threshold || (below && !near) {
+            // A node too weak to split further is shot whole, unless its power is mostly
+            // fresh power and debts cancelling: then the descent goes on to where they part.
+            if (power < threshold && !self.mixed_signs(p, node)) || (below && !near) {
                 break;
             }
             near_levels += u8::from(near);
@@ -863,6 +865,30 @@ impl Hierarchy {
             area,
             near_levels,
         })
+    }
+
+    /// Whether `node` of `p` holds unshot power of both signs that mostly cancels: its leaves'
+    /// net power (per channel, magnitudes summed) under half their summed magnitudes. Shot
+    /// whole, such a node would send the net from one point, and the fresh power of some
+    /// leaves would pay the debts of others through the wrong transport. O(subtree).
+    fn mixed_signs(&self, p: usize, node: NodeId) -> bool {
+        let depth = self.depth[p];
+        let s = depth - node.level;
+        let n = 1usize << depth;
+        let w = 1usize << s;
+        let base = self.global_index(p, NodeId::ROOT) + level_offset(depth);
+        let (x0, y0) = ((node.x as usize) << s, (node.y as usize) << s);
+        let (mut net, mut mag) = ([0.0; 3], 0.0);
+        for y in y0..y0 + w {
+            for i in base + y * n + x0..base + y * n + x0 + w {
+                for (n, d) in net.iter_mut().zip(self.db[i]) {
+                    let q = self.area[i] * d;
+                    *n += q;
+                    mag += q.abs();
+                }
+            }
+        }
+        net.iter().map(|x: &f64| x.abs()).sum::<f64>() < 0.5 * mag
     }
 
     /// Where in `node` of `p` its unshot power lies: the parameter-space centroid `(u, v)` of
@@ -883,11 +909,18 @@ impl Hierarchy {
             (0.5 * (u0 + u1), 0.5 * (v0 + v1))
         };
         let side = 1u32 << s;
+        // The power of the node's sign: a node paying back a debt shoots it from where the
+        // debt lies, not from where fresh power beside it does.
+        let sign = if sum3(self.db[self.global_index(p, node)]) < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
         for dy in 0..side {
             for dx in 0..side {
                 let c = sub(dx, dy);
                 let i = self.global_index(p, c);
-                let db = sum3(self.db[i]);
+                let db = sign * sum3(self.db[i]);
                 let power = self.area[i] * db;
                 if power > 0.0 {
                     let (cu, cv) = centre(c);
@@ -902,7 +935,7 @@ impl Hierarchy {
             return None;
         }
         let (u, v) = (u / w, v / w);
-        let bright = |c: NodeId| sum3(self.db[self.global_index(p, c)]) >= 0.25 * brightest;
+        let bright = |c: NodeId| sign * sum3(self.db[self.global_index(p, c)]) >= 0.25 * brightest;
         // The descendant holding (u, v): its index along each axis inside the node.
         let (nu0, nv0, nu1, nv1) = node.uv_rect();
         let at = |t: f64, t0: f64, t1: f64| {
@@ -1479,6 +1512,62 @@ pub(crate) mod tests {
         // Nothing left: no centroid.
         h.mark_shot(0, NodeId::ROOT);
         assert!(h.power_centroid(0, NodeId::ROOT).is_none());
+    }
+
+    /// A node paying back a debt shoots from where the debt lies: a quadrant owing 1 and a
+    /// corner holding fresh 0.5 give the quadrant's centre (before, the fresh corner's, so the
+    /// debt went out through the corner's transport).
+    #[test]
+    fn a_negative_nodes_power_centroid_is_where_its_debt_lies() {
+        let (scene, s) = unit_emitter();
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        h.mark_shot(0, NodeId::ROOT);
+        h.mark_shot_leaving(0, NodeId::new(1, 0, 0), [-1.0; 3]);
+        h.mark_shot_leaving(0, NodeId::new(2, 3, 3), [0.5; 3]);
+        assert!(h.unshot(0, NodeId::ROOT)[0] < 0.0);
+        let (u, v) = h.power_centroid(0, NodeId::ROOT).unwrap();
+        assert!(
+            (u - 0.25).abs() < 1e-12 && (v - 0.25).abs() < 1e-12,
+            "({u}, {v})"
+        );
+        // The positive node's centroid is still its fresh power's.
+        let (u, v) = h.power_centroid(0, NodeId::new(1, 1, 1)).unwrap();
+        assert!(
+            (u - 0.875).abs() < 1e-12 && (v - 0.875).abs() < 1e-12,
+            "({u}, {v})"
+        );
+    }
+
+    /// A node whose children are each under the power threshold is shot whole, unless its
+    /// power is fresh power and debts cancelling: then the descent goes past it. Here the root
+    /// holds +5 and -4.9 side by side in one quadrant and a uniform 0.1 in another; its net is
+    /// 1/20 of its leaves' magnitudes. The old rule shot the root, sending the net from one
+    /// point; now the uniform quadrant is shot by itself, and the cancelling pair later apart.
+    #[test]
+    fn a_node_whose_fresh_power_and_debts_cancel_is_not_shot_whole() {
+        let (scene, _) = unit_emitter();
+        let s = HierarchySettings {
+            shooter_size: 0.01,
+            min_power_fraction: 0.9,
+            strong_fraction: 0.0,
+            near_fraction: 0.0,
+            ..unit_emitter().1
+        };
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        h.mark_shot(0, NodeId::ROOT);
+        h.mark_shot_leaving(0, NodeId::new(2, 0, 0), [5.0; 3]);
+        h.mark_shot_leaving(0, NodeId::new(2, 1, 0), [-4.9; 3]);
+        h.mark_shot_leaving(0, NodeId::new(1, 1, 1), [0.1; 3]);
+        let sh = h.choose_shooter().unwrap();
+        assert_eq!(sh.node, NodeId::new(1, 1, 1));
+        assert!(rel(sh.unshot[0], 0.1) < 1e-12);
+        // Without the debt the same power distribution (a net of 0.1 / 16 in the first
+        // quadrant, held uniformly) is shot whole at the root, as before.
+        let mut h = Hierarchy::new(&scene, &s).unwrap();
+        h.mark_shot(0, NodeId::ROOT);
+        h.mark_shot_leaving(0, NodeId::new(2, 0, 0), [0.1; 3]);
+        h.mark_shot_leaving(0, NodeId::new(1, 1, 1), [0.1; 3]);
+        assert_eq!(h.choose_shooter().unwrap().node, NodeId::ROOT);
     }
 
     /// A unit emitting floor with a wall standing on it at x = 0.02 (facing +x), shooter size
