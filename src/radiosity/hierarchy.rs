@@ -1573,7 +1573,9 @@ pub(crate) mod tests {
     /// A unit emitting floor with a wall standing on it at x = 0.02 (facing +x), shooter size
     /// 0.5: the first level-1 node, centred 0.23 from the wall (under half its size), is near
     /// at fraction 1 and goes on to level 2 (0.25, half the shooter size), and no further
-    /// however near; at fraction 0.4 it is not near; a level-1 node in the far column never is.
+    /// however near; at fraction 0.4 it is still near, as the wall's plane crosses it (within
+    /// twice 0.4 of its sizes: the strip x < 0.02 lies behind the wall); at 0.2 it is not near;
+    /// a level-1 node in the far column never is.
     #[test]
     fn a_near_shooter_descends_below_the_shooter_size_to_half_of_it() {
         let floor = unit_emitter().0.polygons[0].clone();
@@ -1608,7 +1610,8 @@ pub(crate) mod tests {
         };
         // Uniform power: the descent takes the first child, (0, 0), by the wall.
         assert_eq!(first(0.0), NodeId::new(1, 0, 0));
-        assert_eq!(first(0.4), NodeId::new(1, 0, 0));
+        assert_eq!(first(0.2), NodeId::new(1, 0, 0));
+        assert_eq!(first(0.4), NodeId::new(2, 0, 0));
         assert_eq!(first(1.0), NodeId::new(2, 0, 0));
         assert_eq!(first(100.0), NodeId::new(2, 0, 0));
         // The far column: node (1, 0) at level 1 is centred 0.75 from the wall.

@@ -11,6 +11,13 @@ use super::node::NodeId;
 use crate::scene::{bilinear, Polygon, Scene};
 use glam::DVec3;
 
+/// How much farther than `fraction` node sizes a polygon whose plane crosses the node still
+/// makes it near. On the Cornell box the floor's front corner by the green wall, 1.4 of its
+/// sizes from the short block's front face, whose plane crosses it, saw that face from its
+/// centre edge-on: the face's end by it came out 3.7 points darker than its other half
+/// (docs/results.md, "Shooters a receiver's plane crosses").
+pub const STRADDLE_SIZES: f64 = 2.0;
+
 /// A polygon's geometry, as the distance needs it.
 #[derive(Clone, Debug)]
 struct Outline {
@@ -82,7 +89,8 @@ fn holds_an_edge_of(q: &Polygon, p: &Polygon, eps: f64) -> bool {
 impl NearIndex {
     /// The index for `fraction` (0: nothing is ever near). Polygon `q` is a candidate of `p`
     /// when some corner of `q` lies in front of `p`'s plane and their boxes come within
-    /// `fraction` times `p`'s size (no node of `p` is larger). O(polygons^2) box tests.
+    /// [`STRADDLE_SIZES`] times `fraction` times `p`'s size (no node of `p` is larger).
+    /// O(polygons^2) box tests.
     pub fn new(scene: &Scene, fraction: f64) -> NearIndex {
         let outlines: Vec<Outline> = scene
             .polygons
@@ -106,7 +114,7 @@ impl NearIndex {
             .iter()
             .enumerate()
             .map(|(p, poly)| {
-                let reach = fraction * poly.area.sqrt();
+                let reach = STRADDLE_SIZES * fraction * poly.area.sqrt();
                 let (lo, hi) = (boxes[p].0 - reach, boxes[p].1 + reach);
                 // In front beyond rounding: coplanar neighbours are not near.
                 let eps = 1e-9 * (1.0 + poly.area.sqrt());
@@ -132,14 +140,31 @@ impl NearIndex {
     }
 
     /// True when another polygon in front of polygon `p` comes within `fraction * size` of the
-    /// centre of `node` of `p` (size `size`).
+    /// centre of `node` of `p` (size `size`), or within [`STRADDLE_SIZES`] times that with its
+    /// plane crossing the node (corners on both sides).
     pub fn node_is_near(&self, p: usize, node: NodeId, size: f64) -> bool {
         if self.fraction <= 0.0 {
             return false;
         }
         let (u0, v0, u1, v1) = node.uv_rect();
-        let centre = bilinear(&self.outlines[p].corners, 0.5 * (u0 + u1), 0.5 * (v0 + v1));
-        self.is_near(p, centre, size)
+        let outline = &self.outlines[p].corners;
+        let centre = bilinear(outline, 0.5 * (u0 + u1), 0.5 * (v0 + v1));
+        if self.is_near(p, centre, size) {
+            return true;
+        }
+        // A polygon whose plane crosses the node: part of the node sees its front and part
+        // does not, and the shot, from one point, sees it edge-on or not at all.
+        let reach = STRADDLE_SIZES * self.fraction * size;
+        let corners =
+            [(u0, v0), (u1, v0), (u1, v1), (u0, v1)].map(|(u, v)| bilinear(outline, u, v));
+        let eps = 1e-6 * size;
+        self.candidates[p].iter().any(|&q| {
+            let o = &self.outlines[q as usize];
+            let h = corners.map(|c| (c - o.corners[0]).dot(o.normal));
+            h.iter().any(|&x| x > eps)
+                && h.iter().any(|&x| x < -eps)
+                && point_polygon_distance(centre, &o.corners[..o.sides], o.normal) < reach
+        })
     }
 
     /// True when another polygon in front of polygon `p` comes within `fraction * size` of
@@ -197,6 +222,53 @@ mod tests {
             [0.0; 3],
             1,
         )
+    }
+
+    /// A floor node that a standing face's plane crosses, 1.1 of its sizes from the face: near
+    /// (from its centre the face is seen edge-on), though beyond the plain rule's one size; a
+    /// face as near whose plane passes beside the node: not near; the crossing face 3.2 sizes
+    /// away: not near.
+    #[test]
+    fn a_node_that_a_near_polygons_plane_crosses_is_near() {
+        let rho = [0.5; 3];
+        let floor = Polygon::new(&square(0.0, 4.0), rho, [0.0; 3], 0);
+        // A unit face standing on the floor from (c, d) along (1, 1): its plane meets the
+        // floor in the line y = x - (c - d).
+        let face = |c: f64, d: f64| {
+            Polygon::new(
+                &[
+                    DVec3::new(c, d, 0.0),
+                    DVec3::new(c + 1.0, d + 1.0, 0.0),
+                    DVec3::new(c + 1.0, d + 1.0, 1.0),
+                    DVec3::new(c, d, 1.0),
+                ],
+                rho,
+                [0.0; 3],
+                1,
+            )
+        };
+        // The node: level 2 of the 4 x 4 floor, (0, 0), the unit square at the origin.
+        let node = NodeId::new(2, 0, 0);
+        let near = |wall: Polygon| {
+            let scene =
+                Scene::from_polygons("t", vec![floor.clone(), wall], vec!["f".into(), "w".into()]);
+            NearIndex::new(&scene, 1.0).node_is_near(0, node, 1.0)
+        };
+        // y = x - 0.5 crosses the node; the face's nearest point (1.5, 1) is 1.12 from the
+        // node's centre (0.5, 0.5).
+        assert!(near(face(1.5, 1.0)));
+        // y = x + 1.2 passes above every corner; the face's nearest point (1, 2.2) is 1.77
+        // away.
+        assert!(!near(face(1.0, 2.2)));
+        // y = x - 0.5 again, the face from (3, 2.5): 3.2 away.
+        assert!(!near(face(3.0, 2.5)));
+        // Off: nothing is near.
+        let scene = Scene::from_polygons(
+            "t",
+            vec![floor.clone(), face(1.5, 1.0)],
+            vec!["f".into(), "w".into()],
+        );
+        assert!(!NearIndex::new(&scene, 0.0).node_is_near(0, node, 1.0));
     }
 
     /// A unit floor with a wall standing on it at x = 0.9 (facing -x, a block's face) and a
