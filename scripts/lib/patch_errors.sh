@@ -4,11 +4,16 @@
 # renders SCENE with `--difference` against the reference cached in CACHE, leaves the per-patch
 # errors in $out/p.csv and the report in $out/r.json, and prints the lit RMS with the
 # reference's noise taken out (percent). A failed render stops the script with one `error:`
-# line naming LABEL.
+# line naming LABEL. With MIPRAD set to a binary (another revision's build, to compare), that
+# binary runs instead and nothing is built.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
-cargo build --release --quiet
-M=$PWD/target/release/miprad
+if [[ -n "${MIPRAD:-}" ]]; then
+    M=$MIPRAD
+else
+    cargo build --release --quiet
+    M=$PWD/target/release/miprad
+fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 

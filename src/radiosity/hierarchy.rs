@@ -807,6 +807,20 @@ impl Hierarchy {
     /// batch's shooters already chosen; shorter than the polygons: the rest are not excluded).
     /// The scene's unshot power the thresholds scale with still counts them.
     pub fn choose_shooter_excluding(&mut self, excluded: &[bool]) -> Option<Shooter> {
+        self.choose_shooter_after(excluded, None)
+    }
+
+    /// As [`Hierarchy::choose_shooter_excluding`], but while polygon `last` (the last shot's)
+    /// still holds a strong node (at least `strong_fraction` of the scene's unshot power), that
+    /// node is shot next, wherever its polygon ranks. A light shot as 16 nodes otherwise
+    /// stopped ranking first after 15: with overshooting, each node shot leaves a debt, and the
+    /// debts hid the last node's fresh power in the polygon's sum (on the Cornell box it waited
+    /// 35 weak shots, whose overshoots counted its power as ambient).
+    pub fn choose_shooter_after(
+        &mut self,
+        excluded: &[bool],
+        last: Option<usize>,
+    ) -> Option<Shooter> {
         // With overshooting, unshot power can be negative and must be shot too, but later:
         // a face that just overshot holds the largest negative residual, and shooting it at
         // once would cancel the overshoot exactly. Negative power is ranked at
@@ -816,6 +830,20 @@ impl Hierarchy {
         if total.is_nan() || total <= 0.0 {
             return None;
         }
+        let strong = self.settings.strong_fraction * total * (1.0 - 1e-9);
+        let out = |q: usize| excluded.get(q).copied().unwrap_or(false);
+        if let Some(q) = last.filter(|&q| q != p && !out(q) && strong > 0.0) {
+            let s = self.descend(q, total);
+            if sum3(s.power) >= strong {
+                return Some(s);
+            }
+        }
+        Some(self.descend(p, total))
+    }
+
+    /// The descent of [`Hierarchy::choose_shooter`] in polygon `p` (push-pulled first), with
+    /// `total` the scene's unshot power the thresholds scale with.
+    fn descend(&mut self, p: usize, total: f64) -> Shooter {
         let t0 = std::time::Instant::now();
         if !self.push_pull(p) {
             self.stats.push_pulls_skipped += 1;
@@ -857,14 +885,14 @@ impl Hierarchy {
         }
         let i = self.global_index(p, node);
         let (area, unshot) = (self.area[i], self.db[i]);
-        Some(Shooter {
+        Shooter {
             polygon: p,
             node,
             unshot,
             power: scaled(area, unshot),
             area,
             near_levels,
-        })
+        }
     }
 
     /// Whether `node` of `p` holds unshot power of both signs that mostly cancels: its leaves'
@@ -1568,6 +1596,63 @@ pub(crate) mod tests {
         h.mark_shot_leaving(0, NodeId::new(2, 0, 0), [0.1; 3]);
         h.mark_shot_leaving(0, NodeId::new(1, 1, 1), [0.1; 3]);
         assert_eq!(h.choose_shooter().unwrap().node, NodeId::ROOT);
+    }
+
+    /// A light shot as its four quadrants, three of them shot with an overshoot's debt left
+    /// behind: its sum (3 of 30 unshot) ranks below the floor's (4.8), but its last quadrant
+    /// (7.5) is still strong, so after a shot of the light that quadrant goes next; after a shot
+    /// of the floor, with the strong rule off, or once the quadrant is no longer strong, the
+    /// ranked choice stands.
+    #[test]
+    fn the_last_shots_polygon_goes_on_while_it_holds_a_strong_node() {
+        let scene = room();
+        let s = HierarchySettings {
+            patch_size: 1.0 / 16.0,
+            max_level: 10,
+            shooter_size: 0.6,
+            min_power_fraction: 0.0,
+            strong_fraction: 0.3,
+            near_fraction: 0.0,
+            leave_out: true,
+            max_aspect: 0.0,
+        };
+        let state = |s: &HierarchySettings, floor: f64| {
+            let mut h = Hierarchy::new(&scene, s).unwrap();
+            for (x, y) in [(0, 0), (1, 0), (0, 1)] {
+                h.mark_shot_leaving(0, NodeId::new(1, x, y), [-2.0; 3]);
+            }
+            h.mark_shot_leaving(1, NodeId::ROOT, [floor; 3]);
+            h
+        };
+        let mut h = state(&s, 0.1);
+        assert!(rel(sum3(h.polygon_unshot_power(0)), 3.0) < 1e-12);
+        assert!(rel(sum3(h.polygon_unshot_power(1)), 4.8) < 1e-12);
+        assert_eq!(h.choose_shooter_excluding(&[]).unwrap().polygon, 1);
+        let sh = h.choose_shooter_after(&[], Some(0)).unwrap();
+        assert_eq!((sh.polygon, sh.node), (0, NodeId::new(1, 1, 1)));
+        assert!(rel(sum3(sh.power), 7.5) < 1e-12);
+        assert_eq!(h.choose_shooter_after(&[], Some(1)).unwrap().polygon, 1);
+        // Excluded (chosen in the same batch): passed over.
+        assert_eq!(h.choose_shooter_after(&[true], Some(0)).unwrap().polygon, 1);
+        let off = HierarchySettings {
+            strong_fraction: 0.0,
+            ..s.clone()
+        };
+        assert_eq!(
+            state(&off, 0.1)
+                .choose_shooter_after(&[], Some(0))
+                .unwrap()
+                .polygon,
+            1
+        );
+        // A floor of 48: 7.5 is under 0.3 of the 51 unshot.
+        assert_eq!(
+            state(&s, 1.0)
+                .choose_shooter_after(&[], Some(0))
+                .unwrap()
+                .polygon,
+            1
+        );
     }
 
     /// A unit emitting floor with a wall standing on it at x = 0.02 (facing +x), shooter size

@@ -894,12 +894,13 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 
     /// Chooses the next shot: the greedy shooter, passing over the polygons `excluded`
-    /// marks ([`Hierarchy::choose_shooter_excluding`]), its run of pieces, resolution and
-    /// centre. `None`: nothing (else) to shoot.
+    /// marks, the last shot's polygon first while it holds a strong node
+    /// ([`Hierarchy::choose_shooter_after`]), its run of pieces, resolution and centre. `None`: nothing (else) to shoot.
     fn select(&mut self, excluded: &[bool]) -> Option<Pending> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
-        let mut shooter = self.hierarchy.choose_shooter_excluding(excluded)?;
+        let last = self.history.last().map(|h| h.polygon);
+        let mut shooter = self.hierarchy.choose_shooter_after(excluded, last)?;
         let (whole, run_pp) = self.whole_cut(&shooter);
         if let Some(w) = &whole {
             shooter.unshot = std::array::from_fn(|k| w.power[k] / w.area);
