@@ -4,7 +4,7 @@
 # out), the solve's shots, and per block face the mean signed error (points) of the four rows of
 # reference patches at the face's first vertical edge less that of the four at its last (rows
 # run along the face's width; each row averages its 16 patches up the face). The short block's
-# front face (polygon 8) came out 3.7 points darker at its end by the green wall's front corner
+# front face (polygon 8) came out 3.1 points darker at its end by the green wall's front corner
 # of the floor than at its other end. The reference is cached in CACHE_DIR (default
 # target/reference-cache; a first run traces it, about two minutes).
 #

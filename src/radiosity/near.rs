@@ -14,8 +14,8 @@ use glam::DVec3;
 /// How much farther than `fraction` node sizes a polygon whose plane crosses the node still
 /// makes it near. On the Cornell box the floor's front corner by the green wall, 1.4 of its
 /// sizes from the short block's front face, whose plane crosses it, saw that face from its
-/// centre edge-on: the face's end by it came out 3.7 points darker than its other half
-/// (docs/results.md, "Shooters a receiver's plane crosses").
+/// centre edge-on: the face's end by it came out 3.1 points darker than its other end
+/// (docs/results.md, "Debts paid back through the wrong transport, measured").
 pub const STRADDLE_SIZES: f64 = 2.0;
 
 /// A polygon's geometry, as the distance needs it.
