@@ -349,3 +349,62 @@ fn runs_of_pieces_keep_the_closed_box_exact_and_the_power_identity() {
     }
     assert_clean(&gpu);
 }
+
+/// The light's direct share on a face it reaches at grazing incidence follows the closed form
+/// row by row. The Cornell box's short block face 7 (facing the red wall, the light nearly
+/// straight above it) after the light's 16 shots, plain shooting: per row of level-4 nodes up
+/// the face (16 across; nothing shadows the face from the light), our radiosity over `rho E F(centre -> light)` (the `f64` twin, the light clipped to the node's tangent
+/// plane). The mip selection links this face two rows to a node, and the factor grows by about
+/// 6.5 % per row; a link refined only where its children differ by a tenth or more left the
+/// rows alternating by 6.5 %. Measured now: rows within 1 % of the closed form, alternating by
+/// 0.9 %.
+#[test]
+fn a_lights_direct_share_at_grazing_incidence_follows_the_closed_form_row_by_row() {
+    let loaded = Scene::load(std::path::Path::new(&cornell())).unwrap();
+    let mut s = SolveSettings::for_scene(&loaded);
+    let scene = miprad::session::mesh(&loaded, &s);
+    s.shots = Some(16);
+    s.accel = miprad::radiosity::solver::Acceleration::Plain;
+    let gpu = gpu();
+    let solved = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();
+    assert_clean(&gpu);
+    assert!(
+        solved.report.history.iter().all(|h| h.polygon == 1),
+        "the light's shots"
+    );
+    let (light, face) = (&scene.polygons[1], &scene.polygons[7]);
+    assert!(
+        face.normal.x > 0.9 && face.normal.y.abs() < 1e-9,
+        "face 7: {:?}",
+        face.normal
+    );
+    let h = &solved.hierarchy;
+    let level = 4.min(h.depth(7));
+    let n = 1u32 << level;
+    let corners = &light.corners[..light.sides as usize];
+    let row = |x: u32| {
+        let (mut ours, mut exact) = (0.0, 0.0);
+        for y in 0..n {
+            let node = NodeId::new(level, x, y);
+            let f = point_to_polygon(node.centre(face), face.normal, corners);
+            let b = h.radiosity(7, node);
+            for ((b, rho), e) in b.iter().zip(face.reflectance).zip(light.emission) {
+                ours += b;
+                exact += rho * e * f;
+            }
+        }
+        ours / exact
+    };
+    let rows: Vec<f64> = (0..n).map(row).collect();
+    println!("face 7, ours over the closed form by row: {rows:.4?}");
+    let mean = |k: usize| rows.iter().skip(k).step_by(2).sum::<f64>() / f64::from(n / 2);
+    let alternation = mean(0) / mean(1) - 1.0;
+    // 2 %: twice the 0.9 % measured, a third of the 6.5 % before.
+    assert!(alternation.abs() < 0.02, "rows alternate by {alternation}");
+    // 3 %: the largest row's measured 1 % (the links' values are the twin's at their own
+    // centres, the pixels' coverage decides which nodes are linked) with room for the mip
+    // selection's rounding on another driver.
+    for (x, r) in rows.iter().enumerate() {
+        assert!((r - 1.0).abs() < 0.03, "row {x}: {r}");
+    }
+}

@@ -119,8 +119,11 @@ pub struct DecodeStats {
 }
 
 /// A node whose children's analytic factors differ by more than this fraction of their mean
-/// is received at its children ([`Decoder::set_refine`]).
-pub const REFINE_SPREAD: f64 = 0.1;
+/// is received at its children ([`Decoder::set_refine`]). At a tenth, the short block's face
+/// that the light reaches at grazing incidence, linked two rows of patches to a node, kept
+/// its rows alternating by 6.5 % in the light's direct share (the factor grows by about that
+/// much per row up the face); at 0.05 by 0.9 %.
+pub const REFINE_SPREAD: f64 = 0.05;
 
 /// A polygon's root expected to cover fewer pixels than this takes its pixel-counted factor.
 pub const SUB_PIXEL: f64 = 2.0;
