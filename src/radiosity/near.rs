@@ -226,8 +226,9 @@ mod tests {
 
     /// A floor node that a standing face's plane crosses, 1.1 of its sizes from the face: near
     /// (from its centre the face is seen edge-on), though beyond the plain rule's one size; a
-    /// face as near whose plane passes beside the node: not near; the crossing face 3.2 sizes
-    /// away: not near.
+    /// face 1.8 sizes away whose plane passes beside the node: not near (within the crossing
+    /// rule's two sizes, beyond the plain rule's one); the crossing face 3.2 sizes away: not
+    /// near.
     #[test]
     fn a_node_that_a_near_polygons_plane_crosses_is_near() {
         let rho = [0.5; 3];
