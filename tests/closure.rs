@@ -13,6 +13,7 @@
 mod common;
 
 use common::*;
+use miprad::radiosity::node::NodeId;
 use miprad::radiosity::solver::{Acceleration, SolveSettings, StopReason};
 use miprad::scene::Scene;
 use miprad::session::Session;
@@ -242,12 +243,12 @@ fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
     let sum = |c: [f64; 3]| c[0] + c[1] + c[2];
     let (mut total, mut area) = (0.0, 0.0);
     for p in 0..scene.polygons.len() {
-        let root = miprad::radiosity::node::NodeId::ROOT;
+        let root = NodeId::ROOT;
         total += b.area(p, root) * sum(b.radiosity(p, root));
         area += b.area(p, root);
     }
     let mean = total / area;
-    let mut worst = (0.0f64, 0, miprad::radiosity::node::NodeId::ROOT);
+    let mut worst = (0.0f64, 0, NodeId::ROOT);
     for p in 0..scene.polygons.len() {
         if scene.polygons[p].is_emitter() {
             continue;
@@ -263,7 +264,7 @@ fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
         }
         for y in 0..n {
             for x in 0..n {
-                let node = miprad::radiosity::node::NodeId::new(level, x as u32, y as u32);
+                let node = NodeId::new(level, x as u32, y as u32);
                 let theirs = sum(b.radiosity(p, node));
                 let (lo, hi) = range[y * n + x];
                 // Dark nodes, and nodes a shadow's or a lamp's edge crosses (their leaves a

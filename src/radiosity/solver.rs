@@ -895,7 +895,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
 
     /// Chooses the next shot: the greedy shooter, passing over the polygons `excluded`
     /// marks, the last shot's polygon first while it holds a strong node
-    /// ([`Hierarchy::choose_shooter_after`]), its run of pieces, resolution and centre. `None`: nothing (else) to shoot.
+    /// ([`Hierarchy::choose_shooter_after`]), its run of pieces, resolution and centre.
+    /// `None`: nothing (else) to shoot.
     fn select(&mut self, excluded: &[bool]) -> Option<Pending> {
         let start = Instant::now();
         let pp_before = self.hierarchy.push_pull_seconds();
