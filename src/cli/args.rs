@@ -131,7 +131,7 @@ pub(crate) struct SolveArgs {
     /// No energy closure: each shot's form factors as computed, losing what no pixel links, and no link for nodes between pixel centres (the paper's method).
     #[arg(long)]
     pub no_closure: bool,
-    /// Shoot from each node's centre with its mean radiosity (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket, with the links near the node weighted by where that power lies (a block's foot gets the lit floor beside it, not the floor's mean with the part under the block).
+    /// Shoot from each node's centre with its mean radiosity (the paper's method) instead of from the centroid of its unshot power, which keeps a partly hidden node (under a block, around a lamp just below it) from shooting out of the pocket, with its links weighted by where that power lies (a block's foot gets the lit floor beside it, not the floor's mean with the part under the block; a node dimmer at one end sends less that way).
     #[arg(long)]
     pub centre_shots: bool,
     /// Receive an unoccluded link at finer nodes where its analytic form factor varies by more than a tenth across the node, each valued at its own centre, at most K levels below where the mip selection put it (removes the steps a coarse link leaves on a face lit at a grazing angle; 0: off, the paper's links) [default: 0].

@@ -54,8 +54,9 @@ pub struct SolveSettings {
     /// Shoot from where the node's unshot power lies ([`Hierarchy::power_centroid`]) rather
     /// than from its centre: a node partly hidden (under a block, around a lamp hanging just
     /// below it) then sees the scene from its lit part instead of from inside the pocket,
-    /// where its energy would be lost. With it, the links near the node take its unshot
-    /// radiosity where it lies ([`spread`]). Off (`--centre-shots`) reproduces the paper's
+    /// where its energy would be lost. With it, the node's links take its unshot radiosity
+    /// where it lies ([`spread`]: near receivers by its parts, far ones by the first-order
+    /// term). Off (`--centre-shots`) reproduces the paper's
     /// method.
     pub power_centroid: bool,
     /// Links received finer where their analytic factor varies across the node, at most this
@@ -1455,7 +1456,7 @@ impl<'s, H: Hemicube> Solver<'s, H> {
         } else {
             1.0 - covered
         };
-        self.weigh_near_links(&shooter, whole.as_ref(), db, uniform_extra);
+        self.weigh_links(&shooter, whole.as_ref(), db, uniform_extra);
         let mut returned = [0.0; 3];
         let mut received_ff = 0.0;
         let mut capped = 0.0;
@@ -1615,11 +1616,12 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     }
 
     /// Fills `link_weights` for this shot's links ([`spread`]), or leaves it empty when no link
-    /// is weighted: with power-centroid shots on, the links near a node whose unshot radiosity
-    /// varies take it where it lies, and every link is then scaled so the shot delivers what
-    /// its unweighted links would. `db` is what the shot sends, of which `uniform_extra` is sent
+    /// is weighted: with power-centroid shots on, the links of a node whose unshot radiosity
+    /// varies take it where it lies (near ones by its parts, far ones by the first-order term
+    /// of that), and every link is then scaled so the shot delivers what its unweighted links
+    /// would. `db` is what the shot sends, of which `uniform_extra` is sent
     /// uniformly (an overshoot's share), so only the rest is weighted.
-    fn weigh_near_links(
+    fn weigh_links(
         &mut self,
         shooter: &Shooter,
         whole: Option<&WholeCut>,

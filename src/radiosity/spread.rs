@@ -17,11 +17,26 @@
 //! ```
 //!
 //! times what the uniform shot gives it: the exact transfer from the parts, with the node's
-//! visibility. Far receivers have `w` near 1, so only those within [`NEAR_SIZES`] of the node's
-//! size are weighted, and the solver then scales every link of the shot so that it delivers
-//! what it did before: the shot's power and its closure stay exact, the near receivers get
-//! their share and the far ones give it up. Pure geometry on the `f64` form factor; the
-//! solver applies it (docs/method.md, section 1.7).
+//! visibility. That sum is taken for receivers within [`NEAR_SIZES`] of the node's size. A
+//! farther receiver takes its first-order term, the differential-area factor from the parts'
+//! power centroid over that from their area centroid:
+//!
+//! ```text
+//! w(x) = F_dA(x -> c_u) / F_dA(x -> c_a),   clamped to [min_d u_d, max_d u_d] / u_s
+//! ```
+//!
+//! With `F(x -> d) ~ F(x -> c_a) (1 + g . (p_d - c_a))` for parts small against the distance,
+//! the sum is `1 + g . (c_u - c_a)` to first order, which is what the ratio is; it is exact
+//! where the factor is linear in the point shot from (a receiver at right angles to the node,
+//! whose `cos` is the point's height over its plane). The clamp holds it to what a mean of
+//! the parts' ratios can be. Far is not uniform: a node whose radiosity falls by a third
+//! across it, seen from two or three of its sizes, tilts what it sends by a few percent, and
+//! the Cornell box's tall block's top, shot from four nodes of 8 cm, put 2.7 % too much on
+//! the ceiling's corner above its dim side and 2 % too little on the far side (the
+//! ceiling's bright ring along the walls). Where the receiver's tangent plane cuts the node,
+//! the parts' sum is taken at any distance. The solver then scales every link of the shot so
+//! that it delivers what it did before: the shot's power and its closure stay exact. Pure
+//! geometry on the `f64` form factor; the solver applies it (docs/method.md, section 1.7).
 
 use super::formfactor::{differential_area, point_to_polygon};
 use super::hierarchy::Hierarchy;
@@ -40,6 +55,14 @@ pub const NEAR_SIZES: f64 = 2.0;
 /// by more than this fraction of it: every weight then lies within it of 1, below what the
 /// weighting is for (a straddling node's parts differ by their whole value).
 pub const UNIFORM: f64 = 0.05;
+
+/// The largest first-order weight's distance from 1 taken as it is; beyond, the receiver
+/// takes the parts' sum. The term left out is of the order of this one's square (a part's
+/// factor falls as `1 / r^4` along the node's plane): 0.5-1 % at 0.1. Near the end of the
+/// near zone a node half dark is far from linear: at two diagonals a shooter node of the
+/// floor put the foot of a block's face 30-50 % dark (the white box at shooter size 0.015)
+/// when every far receiver took the first-order term.
+pub const FAR_LINEAR: f64 = 0.1;
 
 /// Distance, in part diagonals, beyond which a part's factor is taken as a differential
 /// area's.
@@ -131,6 +154,13 @@ pub struct ShooterParts {
     normal: DVec3,
     /// Squared distance under which a receiver is near.
     near2: f64,
+    /// The node's corners: a far receiver whose tangent plane cuts them takes the parts' sum.
+    corners: [DVec3; 4],
+    /// The parts' area centroid and, per channel, the centroid of their unshot power.
+    area_centroid: DVec3,
+    power_centroid: [DVec3; 3],
+    /// Per channel, the least and the largest of the parts' unshot radiosity over the mean.
+    bounds: [(f64, f64); 3],
 }
 
 impl ShooterParts {
@@ -159,16 +189,14 @@ impl ShooterParts {
         if s == 2 {
             parts = merge_uniform_quarters(hierarchy, poly, p, node, &parts, mean, channels);
         }
-        let c = node.corners(poly);
-        let diagonal = (c[2] - c[0]).length().max((c[3] - c[1]).length());
-        Some(ShooterParts {
+        Some(ShooterParts::new(
             parts,
             mean,
             channels,
-            centre: node.centre(poly),
-            normal: poly.normal,
-            near2: (NEAR_SIZES * diagonal).powi(2),
-        })
+            node.corners(poly),
+            node.centre(poly),
+            poly.normal,
+        ))
     }
 
     /// The parts of a run of a cut polygon's pieces shot together: the pieces `pieces` (of
@@ -199,23 +227,70 @@ impl ShooterParts {
         if channels == [false; 3] {
             return None;
         }
+        let c = *corners;
+        let centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
+        Some(ShooterParts::new(parts, mean, channels, c, centre, normal))
+    }
+
+    fn new(
+        parts: Vec<Part>,
+        mean: Rgb,
+        channels: [bool; 3],
+        corners: [DVec3; 4],
+        centre: DVec3,
+        normal: DVec3,
+    ) -> ShooterParts {
         let c = corners;
         let diagonal = (c[2] - c[0]).length().max((c[3] - c[1]).length());
-        Some(ShooterParts {
+        let area: f64 = parts.iter().map(|d| d.area_pi).sum();
+        let area_centroid = parts.iter().map(|d| d.area_pi * d.centre).sum::<DVec3>() / area;
+        let power_centroid = std::array::from_fn(|k| {
+            let w: f64 = parts.iter().map(|d| d.area_pi * d.unshot[k]).sum();
+            if channels[k] && w > 0.0 {
+                parts
+                    .iter()
+                    .map(|d| d.area_pi * d.unshot[k] * d.centre)
+                    .sum::<DVec3>()
+                    / w
+            } else {
+                area_centroid
+            }
+        });
+        let bounds = std::array::from_fn(|k| {
+            if !channels[k] {
+                return (1.0, 1.0);
+            }
+            parts
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                    let r = d.unshot[k] / mean[k];
+                    (lo.min(r), hi.max(r))
+                })
+        });
+        ShooterParts {
             parts,
             mean,
             channels,
-            centre: 0.25 * (c[0] + c[1] + c[2] + c[3]),
+            centre,
             normal,
             near2: (NEAR_SIZES * diagonal).powi(2),
-        })
+            corners,
+            area_centroid,
+            power_centroid,
+            bounds,
+        }
     }
 
-    /// Per channel, the weight of a receiver at `x` with unit normal `n` (the module doc);
-    /// `None` when it is not near, or sees none of the node in front of its tangent plane.
+    /// Per channel, the weight of a receiver at `x` with unit normal `n` (the module doc): the
+    /// parts' sum near the node or where the receiver's tangent plane cuts it, the first-order
+    /// term beyond. `None` when it sees none of the node in front of its tangent plane.
     pub fn weight(&self, x: DVec3, n: DVec3) -> Option<Rgb> {
-        if (x - self.centre).length_squared() > self.near2 {
-            return None;
+        if (x - self.centre).length_squared() > self.near2
+            && self.corners.iter().all(|&c| n.dot(c - x) > 0.0)
+        {
+            if let Some(w) = self.far_weight(x, n) {
+                return Some(w);
+            }
         }
         let mut total = 0.0;
         let mut sum = [0.0; 3];
@@ -236,6 +311,34 @@ impl ShooterParts {
                 1.0
             }
         }))
+    }
+
+    /// The first-order weight of a far receiver (the module doc): `1 + g . (c_u - c_a)`, `g`
+    /// the gradient of `ln F_dA` in the point shot from at the area centroid. With `v = c_a -
+    /// x`, `F_dA ~ (n . v) (-m . v) / |v|^4` and the step in the node's plane (`m . step =
+    /// 0`), `g . step = (n . step) / (n . v) - 4 (v . step) / |v|^2`. `None` where either
+    /// cosine is not positive or a channel's term moves the weight by more than
+    /// [`FAR_LINEAR`]: the caller then takes the parts' sum.
+    fn far_weight(&self, x: DVec3, n: DVec3) -> Option<Rgb> {
+        let v = self.area_centroid - x;
+        let (cos_r, cos_s) = (n.dot(v), -self.normal.dot(v));
+        if cos_r <= 0.0 || cos_s <= 0.0 {
+            return None;
+        }
+        let r2 = v.length_squared();
+        let mut w = [1.0; 3];
+        for k in 0..3 {
+            if !self.channels[k] {
+                continue;
+            }
+            let step = self.power_centroid[k] - self.area_centroid;
+            let (lo, hi) = self.bounds[k];
+            w[k] = (1.0 + n.dot(step) / cos_r - 4.0 * v.dot(step) / r2).clamp(lo, hi);
+            if (w[k] - 1.0).abs() > FAR_LINEAR {
+                return None;
+            }
+        }
+        Some(w)
     }
 }
 
@@ -374,10 +477,82 @@ mod tests {
         // Above the middle, symmetric: weight 1.
         let w = parts.weight(v(0.5, 0.5, 0.3), down).unwrap();
         assert!((w[0] - 1.0).abs() < 1e-9, "{w:?}");
-        // Beyond two diagonals: not near.
-        assert!(parts.weight(v(0.25, 0.5, 3.0), down).is_none());
         // Behind the node's plane: it sees nothing of it.
         assert!(parts.weight(v(0.25, 0.5, -0.1), down).is_none());
+    }
+
+    /// The exact weight of a receiver at `x` facing `n` under [`half_dark`]'s root: the lit
+    /// half's polygon factor (its unshot radiosity 1) over the mean 0.5 times the whole's,
+    /// each clipped at the receiver's tangent plane.
+    fn half_dark_exact(x: DVec3, n: DVec3) -> f64 {
+        let (scene, _) = half_dark();
+        let poly = &scene.polygons[0];
+        let lit: f64 = (0..2)
+            .map(|y| point_to_polygon(x, n, &NodeId::new(1, 0, y).corners(poly)))
+            .sum();
+        lit / (0.5 * point_to_polygon(x, n, &NodeId::ROOT.corners(poly)))
+    }
+
+    /// Beyond two diagonals a receiver takes the first-order term of the parts' transfer:
+    /// against the exact transfer (the polygon factors, summed independently), within twice
+    /// the square of the first-order correction (the order of the term it leaves out;
+    /// measured up to 1.15 times it), and closer to it than no
+    /// weight at all. The ratio of the factors from the two centroids instead, another
+    /// first-order form, missed half of the first case (1.0139 against 1.0267). Above the lit half, beside the node facing it, and above its middle
+    /// (where the gradient along the node is zero and so is the correction).
+    #[test]
+    fn far_receivers_take_the_first_order_term_of_the_parts_transfer() {
+        let (scene, h) = half_dark();
+        let parts = ShooterParts::of(&h, &scene.polygons[0], 0, NodeId::ROOT).unwrap();
+        let down = v(0.0, 0.0, -1.0);
+        let cases = [
+            (v(0.25, 0.5, 3.0), down),
+            (v(0.25, 0.5, 6.0), down),
+            (v(1.0, 0.5, 3.5), down),
+            (v(-10.0, 0.5, 3.0), v(1.0, 0.0, -0.3).normalize()),
+            (v(0.5, 0.5, 3.0), down),
+        ];
+        for (x, n) in cases {
+            let exact = half_dark_exact(x, n);
+            let w = parts.weight(x, n).unwrap()[0];
+            let first = (w - 1.0).abs();
+            assert!(first <= FAR_LINEAR, "{x}: {w}");
+            assert!(
+                (w - exact).abs() <= 2.0 * first * first + 1e-12,
+                "{x}: {w} against {exact}"
+            );
+            assert!(
+                (w - exact).abs() <= (1.0 - exact).abs() + 1e-12,
+                "{x}: {w} against {exact}"
+            );
+        }
+        // Above the middle the correction vanishes.
+        assert!((parts.weight(v(0.5, 0.5, 3.0), down).unwrap()[0] - 1.0).abs() < 1e-12);
+    }
+
+    /// Where the first-order term would move the weight by more than [`FAR_LINEAR`], or the
+    /// receiver's tangent plane cuts the node, a far receiver takes the parts' sum: within
+    /// the near receivers' 0.5 % of the exact transfer.
+    #[test]
+    fn far_receivers_beyond_the_linear_range_or_cutting_the_node_take_the_parts_sum() {
+        let (scene, h) = half_dark();
+        let parts = ShooterParts::of(&h, &scene.polygons[0], 0, NodeId::ROOT).unwrap();
+        // Low beside the lit edge, facing the node: the lit half is much nearer than the
+        // dark one, far from linear (the first-order term says 1.34, outside the range).
+        let low = (v(-2.5, 0.5, 0.3), v(1.0, 0.0, 0.0));
+        // Far, facing along the node's plane with its tangent plane through the middle: it
+        // sees only the lit half (weight 2).
+        let cut = (v(0.5, 0.5, 3.0), v(-1.0, 0.0, 0.0));
+        for (x, n) in [low, cut] {
+            assert!((x - v(0.5, 0.5, 0.0)).length() > NEAR_SIZES * 2f64.sqrt());
+            let exact = half_dark_exact(x, n);
+            let w = parts.weight(x, n).unwrap()[0];
+            assert!((w / exact - 1.0).abs() < 5e-3, "{x}: {w} against {exact}");
+        }
+        let (x, n) = low;
+        assert!(parts.far_weight(x, n).is_none());
+        let (x, n) = cut;
+        assert!((parts.weight(x, n).unwrap()[0] - 2.0).abs() < 5e-3);
     }
 
     /// The far parts' differential-area factor against the polygon factor: within 8 % where
