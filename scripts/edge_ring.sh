@@ -3,7 +3,9 @@
 # solve and one change of setting at a time, the lit RMS against the path-traced reference
 # (`render --difference`, the reference's noise taken out) and, per wall, the mean signed error
 # of the reference's patches on the polygon's outer ring less that of its patches three or more
-# patches in from the edge (points; positive: the edges are too bright). The reference is cached
+# patches in from the edge (points; positive: the edges are too bright). Patches beside a dark
+# one (the ceiling's round the light, the floor's round the blocks' feet) are left out of both:
+# they are partly dark, and their large relative errors would set the baseline. The reference is cached
 # in CACHE_DIR (default target/reference-cache; a first run traces it, about two minutes).
 #
 #   bash scripts/edge_ring.sh [CACHE_DIR [SETTING...]]
@@ -27,11 +29,17 @@ for obj in ["ceiling", "floor", "back_wall", "left_wall", "right_wall"]:
     rs = [r for r in rows if r["object"] == obj and r["lit"] == "1"]
     level = max(int(r["level"]) for r in rs)
     n = 2 ** level
+    lit = {(int(r["x"]), int(r["y"])) for r in rs if int(r["level"]) == level}
     ring = collections.defaultdict(list)
     for r in rs:
         if int(r["level"]) != level:
             continue
         x, y = int(r["x"]), int(r["y"])
+        beside_dark = any((x + i, y + j) not in lit
+                          for i in (-1, 0, 1) for j in (-1, 0, 1)
+                          if 0 <= x + i < n and 0 <= y + j < n)
+        if beside_dark:
+            continue
         ring[min(x, y, n - 1 - x, n - 1 - y, 3)].append(float(r["signed_error"]))
     mean = {d: 100 * sum(v) / len(v) for d, v in ring.items()}
     cells.append(f"{mean[0] - mean[3]:+8.2f}")
