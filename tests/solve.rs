@@ -408,3 +408,98 @@ fn a_lights_direct_share_at_grazing_incidence_follows_the_closed_form_row_by_row
         assert!((r - 1.0).abs() < 0.03, "row {x}: {r}");
     }
 }
+
+/// Far receivers take a shooter's radiosity where it lies. A wall (x = 1, 2 x 2 m, facing -x)
+/// lit by a small emitter beside its top corner, then shot as its four 1 m nodes, plain
+/// shooting, no closure; two small receivers 4 m away (three node diagonals: far), one level
+/// with the wall's top half, one with its bottom half. After those five shots each receiver's
+/// radiosity is `rho sum_leaves B_leaf F(c -> leaf)` from the wall's leaves as the emitter left
+/// them (read back, the `f64` polygon factor at the receiver's centre): the transfer from the
+/// wall's parts. The shot's weights keep the total it delivers, so the test is the ratio of
+/// the two receivers: within 0.3 % of the parts' ratio (measured 0.04 %), where each node taken
+/// as uniform is 2.3 % off; with far receivers unweighted the solve gave the uniform nodes'
+/// ratio (1.1674 against their 1.1676 and the parts' 1.1949).
+#[test]
+fn far_receivers_take_a_shooters_radiosity_where_it_lies() {
+    let emitter = quad(
+        [
+            [0.5, 0.4, 1.05],
+            [0.5, 0.8, 1.05],
+            [0.5, 0.8, 1.35],
+            [0.5, 0.4, 1.35],
+        ],
+        0.0,
+        10.0,
+        0,
+    );
+    let wall = quad(
+        [[1., -1., -1.], [1., -1., 1.], [1., 1., 1.], [1., 1., -1.]],
+        0.8,
+        0.0,
+        1,
+    );
+    let receiver = |y: f64, object: usize| {
+        quad(
+            [
+                [-3., y - 0.1, -0.1],
+                [-3., y + 0.1, -0.1],
+                [-3., y + 0.1, 0.1],
+                [-3., y - 0.1, 0.1],
+            ],
+            0.5,
+            0.0,
+            object,
+        )
+    };
+    let scene = Scene::from_polygons(
+        "far",
+        vec![emitter, wall, receiver(1.0, 2), receiver(-1.0, 3)],
+        vec!["emitter".into(), "wall".into(), "up".into(), "down".into()],
+    );
+    assert!(scene.polygons[0].normal.x > 0.99 && scene.polygons[1].normal.x < -0.99);
+    assert!(scene.polygons[2].normal.x > 0.99 && scene.polygons[3].normal.x > 0.99);
+    let mut s = settings(&scene, Variant::HybridClamp);
+    s.accel = miprad::radiosity::solver::Acceleration::Plain;
+    s.closure = false;
+    s.hierarchy.shooter_size = 1.0;
+    s.hierarchy.strong_fraction = 0.0;
+    s.hierarchy.near_fraction = 0.0;
+    s.shots = Some(5);
+    let gpu = gpu();
+    let solved = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();
+    assert_clean(&gpu);
+    let shots: Vec<(usize, u8)> = solved
+        .report
+        .history
+        .iter()
+        .map(|h| (h.polygon, h.level))
+        .collect();
+    assert_eq!(shots, [(0, 0), (1, 1), (1, 1), (1, 1), (1, 1)]);
+    let h = &solved.hierarchy;
+    let wall = &scene.polygons[1];
+    // Per receiver: ours, the wall's leaves' transfer, and its four nodes' taken as uniform.
+    let transfer = |p: usize| {
+        let r = &scene.polygons[p];
+        let c = NodeId::ROOT.centre(r);
+        let parts: f64 = h
+            .leaves(1)
+            .map(|(leaf, b)| b[0] * point_to_polygon(c, r.normal, &leaf.corners(wall)))
+            .sum();
+        let nodes: f64 = NodeId::ROOT
+            .children()
+            .iter()
+            .map(|&n| h.radiosity(1, n)[0] * point_to_polygon(c, r.normal, &n.corners(wall)))
+            .sum();
+        (h.radiosity(p, NodeId::ROOT)[0], 0.5 * parts, 0.5 * nodes)
+    };
+    let (up, down) = (transfer(2), transfer(3));
+    let ours = up.0 / down.0;
+    let parts = up.1 / down.1;
+    let uniform = up.2 / down.2;
+    println!("up over down: ours {ours:.5}, the parts' {parts:.5}, uniform nodes' {uniform:.5}");
+    assert!(
+        (uniform / parts - 1.0).abs() > 0.01,
+        "the scene does not tell them apart"
+    );
+    assert!((ours / parts - 1.0).abs() < 3e-3, "{ours} against {parts}");
+}
