@@ -327,14 +327,11 @@ impl ShooterParts {
         }
         let r2 = v.length_squared();
         let mut w = [1.0; 3];
-        for k in 0..3 {
-            if !self.channels[k] {
-                continue;
-            }
+        for (k, w) in w.iter_mut().enumerate().filter(|(k, _)| self.channels[*k]) {
             let step = self.power_centroid[k] - self.area_centroid;
             let (lo, hi) = self.bounds[k];
-            w[k] = (1.0 + n.dot(step) / cos_r - 4.0 * v.dot(step) / r2).clamp(lo, hi);
-            if (w[k] - 1.0).abs() > FAR_LINEAR {
+            *w = (1.0 + n.dot(step) / cos_r - 4.0 * v.dot(step) / r2).clamp(lo, hi);
+            if (*w - 1.0).abs() > FAR_LINEAR {
                 return None;
             }
         }
