@@ -56,8 +56,7 @@ pub struct SolveSettings {
     /// below it) then sees the scene from its lit part instead of from inside the pocket,
     /// where its energy would be lost. With it, the node's links take its unshot radiosity
     /// where it lies ([`spread`]: near receivers by its parts, far ones by the first-order
-    /// term). Off (`--centre-shots`) reproduces the paper's
-    /// method.
+    /// term). Off (`--centre-shots`) reproduces the paper's method.
     pub power_centroid: bool,
     /// Links received finer where their analytic factor varies across the node, at most this
     /// many levels below where the mip selection put them ([`Decoder::set_refine`]); 0 keeps
@@ -1619,8 +1618,8 @@ impl<'s, H: Hemicube> Solver<'s, H> {
     /// is weighted: with power-centroid shots on, the links of a node whose unshot radiosity
     /// varies take it where it lies (near ones by its parts, far ones by the first-order term
     /// of that), and every link is then scaled so the shot delivers what its unweighted links
-    /// would. `db` is what the shot sends, of which `uniform_extra` is sent
-    /// uniformly (an overshoot's share), so only the rest is weighted.
+    /// would. `db` is what the shot sends, of which `uniform_extra` is sent uniformly (an
+    /// overshoot's share), so only the rest is weighted.
     fn weigh_links(
         &mut self,
         shooter: &Shooter,

@@ -18,23 +18,22 @@
 //!
 //! times what the uniform shot gives it: the exact transfer from the parts, with the node's
 //! visibility. That sum is taken for receivers within [`NEAR_SIZES`] of the node's size. A
-//! farther receiver takes its first-order term, the differential-area factor from the parts'
-//! power centroid over that from their area centroid:
+//! farther receiver takes its first-order term. With `F(x -> d) ~ F(x -> c_a) (1 + g . (p_d -
+//! c_a))` for parts small against the distance (`c_a` the parts' area centroid, `p_d` a part's
+//! centre, `g` the gradient of `ln F` in the point shot from), the sum is
 //!
 //! ```text
-//! w(x) = F_dA(x -> c_u) / F_dA(x -> c_a),   clamped to [min_d u_d, max_d u_d] / u_s
+//! w(x) = 1 + g . (c_u - c_a),   clamped to [min_d u_d, max_d u_d] / u_s
 //! ```
 //!
-//! With `F(x -> d) ~ F(x -> c_a) (1 + g . (p_d - c_a))` for parts small against the distance,
-//! the sum is `1 + g . (c_u - c_a)` to first order, which is what the ratio is; it is exact
-//! where the factor is linear in the point shot from (a receiver at right angles to the node,
-//! whose `cos` is the point's height over its plane). The clamp holds it to what a mean of
-//! the parts' ratios can be. Far is not uniform: a node whose radiosity falls by a third
+//! with `c_u` the centroid of the parts' unshot power: exact where the factor is linear in the
+//! point shot from, and the clamp holds it to what a mean of the parts' ratios can be. Where
+//! the term moves `w` by more than [`FAR_LINEAR`], or the receiver's tangent plane cuts the
+//! node, the parts' sum is taken at any distance. Far is not uniform: a node whose radiosity falls by a third
 //! across it, seen from two or three of its sizes, tilts what it sends by a few percent, and
 //! the Cornell box's tall block's top, shot from four nodes of 8 cm, put 2.7 % too much on
 //! the ceiling's corner above its dim side and 2 % too little on the far side (the
-//! ceiling's bright ring along the walls). Where the receiver's tangent plane cuts the node,
-//! the parts' sum is taken at any distance. The solver then scales every link of the shot so
+//! ceiling's bright ring along the walls). The solver then scales every link of the shot so
 //! that it delivers what it did before: the shot's power and its closure stay exact. Pure
 //! geometry on the `f64` form factor; the solver applies it (docs/method.md, section 1.7).
 
@@ -232,6 +231,8 @@ impl ShooterParts {
         Some(ShooterParts::new(parts, mean, channels, c, centre, normal))
     }
 
+    /// The parts of a node (or run) with corners `corners`, centre `centre` and unit normal
+    /// `normal`, with their centroids and per-channel bounds for the far weight.
     fn new(
         parts: Vec<Part>,
         mean: Rgb,
@@ -493,10 +494,10 @@ mod tests {
     /// Beyond two diagonals a receiver takes the first-order term of the parts' transfer:
     /// against the exact transfer (the polygon factors, summed independently), within twice
     /// the square of the first-order correction (the order of the term it leaves out;
-    /// measured up to 1.15 times it), and closer to it than no
-    /// weight at all. The ratio of the factors from the two centroids instead, another
-    /// first-order form, missed half of the first case (1.0139 against 1.0267). Above the lit half, beside the node facing it, and above its middle
-    /// (where the gradient along the node is zero and so is the correction).
+    /// measured up to 1.15 times it), and closer to it than no weight at all. The ratio of the
+    /// factors from the two centroids instead, another first-order form, missed half of the
+    /// first case (1.0139 against 1.0267). Above the lit half, beside the node facing it, and
+    /// above its middle (where the gradient along the node is zero and so is the correction).
     #[test]
     fn far_receivers_take_the_first_order_term_of_the_parts_transfer() {
         let (scene, h) = half_dark();
