@@ -694,7 +694,9 @@ fn generated_scenes_have_the_papers_patch_counts() {
 fn coplanar_overlapping_faces_are_reported_with_both_lines() {
     // Faces at lines 13 and 14 overlap in z = 0 and face the same way; the one at line 15
     // shares only an edge with the first; the one at line 16 overlaps it from the other side
-    // (a back-to-back pair, which is how two-sided sheets are modelled): no warning for those.
+    // (a back-to-back pair, which is how two-sided sheets are modelled): no overlap warning for
+    // those, and back-to-back ones (the faces are moved apart) for the last with each of the
+    // first two, which it overlaps from behind.
     let obj = "mtllib s.mtl\nusemtl lamp\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 0.5 0\nv 1.5 0.5 0\nv 1.5 1.5 0\nv 0.5 1.5 0\nv 0 -1 0\nv 1 -1 0\n\
 f 1 2 3 4\nf 5 6 7 8\nf 9 10 2 1\nf 4 3 2 1\n";
     let scene = load_ok("overlap", obj);
@@ -710,6 +712,16 @@ f 1 2 3 4\nf 5 6 7 8\nf 9 10 2 1\nf 4 3 2 1\n";
         "{}",
         overlaps[0]
     );
+    let sheets: Vec<&String> = scene
+        .warnings
+        .iter()
+        .filter(|w| w.kind == WarningKind::BackToBack)
+        .map(|w| &w.message)
+        .collect();
+    assert_eq!(sheets.len(), 2, "{:?}", scene.warnings);
+    for (w, line) in sheets.iter().zip(["line 13", "line 14"]) {
+        assert!(w.contains("s.obj:16:") && w.contains(line), "{w}");
+    }
     // The shipped scenes have none.
     for name in ["cornell", "room", "hall"] {
         let path =

@@ -503,3 +503,62 @@ fn far_receivers_take_a_shooters_radiosity_where_it_lies() {
     );
     assert!((ours / parts - 1.0).abs() < 3e-3, "{ours} against {parts}");
 }
+
+/// A two-sided sheet written as two faces back to back (z = 0, 1 x 1), between two unit
+/// emitters 1 above and 1 below it facing it (rho 0, E = 1): each face sees only its emitter,
+/// so its mean is `rho F E` with `F` Howell's C-11, as for one receiver: within 0.5 % without
+/// the closure (measured 0.00 %). With it both faces read +0.96 %, as a one-sided face over
+/// the same second emitter does (and +0.24 % with no second emitter): 1.5 %, and the two
+/// faces within 0.1 % of each other. The faces would tie in the hemicube's depth test, each
+/// one's back face as near as the other's front; the loader moves them apart and says so.
+/// Before, the face drawn second lost the tie wherever they overlapped (a sheet's far side came
+/// out 91 % dark in a closed box).
+#[test]
+fn a_two_sided_sheet_written_as_two_faces_receives_on_both_sides() {
+    let dir = temp_dir("sheet");
+    std::fs::write(
+        dir.join("s.mtl"),
+        "newmtl lamp\nKd 0 0 0\nKe 1 1 1\nnewmtl grey\nKd 0.5 0.5 0.5\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("s.obj"),
+        "mtllib s.mtl\n\
+         o top\nusemtl lamp\nv 0 0 1\nv 0 1 1\nv 1 1 1\nv 1 0 1\nf -4 -3 -2 -1\n\
+         o up\nusemtl grey\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n\
+         o down\nv 0 1 0\nv 1 1 0\nv 1 0 0\nv 0 0 0\nf -4 -3 -2 -1\n\
+         o bottom\nusemtl lamp\nv 0 0 -1\nv 1 0 -1\nv 1 1 -1\nv 0 1 -1\nf -4 -3 -2 -1\n",
+    )
+    .unwrap();
+    let loaded = Scene::load(&dir.join("s.obj")).unwrap();
+    assert!(
+        loaded
+            .warnings
+            .iter()
+            .any(|w| w.kind == miprad::scene::WarningKind::BackToBack),
+        "{:?}",
+        loaded.warnings
+    );
+    let exact = 0.5 * closed_form::parallel_rectangles(1.0, 1.0, 1.0);
+    let gpu = gpu();
+    for (closure, tol) in [(false, 0.005), (true, 0.015)] {
+        let mut s = SolveSettings::for_scene(&loaded);
+        s.closure = closure;
+        let scene = miprad::session::mesh(&loaded, &s);
+        let means = solve_means(&gpu, &scene, &s);
+        assert_clean(&gpu);
+        let (up, down) = (mean_of(&means, "up")[0], mean_of(&means, "down")[0]);
+        println!("closure {closure}: up {up}, down {down}, exact {exact}");
+        for b in [up, down] {
+            assert!(
+                (b / exact - 1.0).abs() < tol,
+                "closure {closure}: {b} against {exact}"
+            );
+        }
+        assert!(
+            (up / down - 1.0).abs() < 1e-3,
+            "closure {closure}: {up} against {down}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

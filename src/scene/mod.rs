@@ -209,6 +209,8 @@ pub enum WarningKind {
     NonConvexQuad,
     /// Coplanar, same-facing faces that overlap.
     CoplanarOverlap,
+    /// Faces back to back in one plane (a two-sided sheet), moved apart.
+    BackToBack,
     /// Shots were taken but no light reached any reflecting surface (faces wound the wrong way).
     NoLightReached,
     /// The safety cap on shots stopped the solve before its error tolerance.
@@ -427,6 +429,19 @@ impl Scene {
 /// but ambiguous: which of the two a hemicube pixel shows is the rasteriser's (deterministic)
 /// choice. Polygons are bucketed by plane, so the cost is near-linear for real scenes.
 pub fn coplanar_overlaps(polygons: &[Polygon]) -> Vec<(usize, usize)> {
+    coplanar_pairs(polygons, true)
+}
+
+/// Pairs `(i, j)`, `i < j`, of polygons that lie in one plane back to back, facing opposite
+/// ways, and overlap with positive area: a two-sided sheet written as two faces. Each one's
+/// back face is as near as the other's front, so a hemicube pixel would show either
+/// ([`separate_back_to_back`] moves them apart).
+pub fn back_to_back(polygons: &[Polygon]) -> Vec<(usize, usize)> {
+    coplanar_pairs(polygons, false)
+}
+
+/// [`coplanar_overlaps`] (`same_facing`) or [`back_to_back`].
+fn coplanar_pairs(polygons: &[Polygon], same_facing: bool) -> Vec<(usize, usize)> {
     use std::collections::HashMap;
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
@@ -439,8 +454,18 @@ pub fn coplanar_overlaps(polygons: &[Polygon]) -> Vec<(usize, usize)> {
     let size = (hi - lo).length().max(f64::MIN_POSITIVE);
     // Planes closer than this count as one; a coarse key, then an exact check.
     let plane_tol = 1e-7 * size;
+    // The plane's key up to its orientation (back-to-back faces share it): the normal turned
+    // to have its largest component positive.
     let key = |p: &Polygon| {
         let n = p.normal;
+        let largest = if n.x.abs() >= n.y.abs() && n.x.abs() >= n.z.abs() {
+            n.x
+        } else if n.y.abs() >= n.z.abs() {
+            n.y
+        } else {
+            n.z
+        };
+        let n = if largest < 0.0 { -n } else { n };
         let d = n.dot(p.corners[0]);
         (
             (n.x * 1e5).round() as i64,
@@ -458,7 +483,13 @@ pub fn coplanar_overlaps(polygons: &[Polygon]) -> Vec<(usize, usize)> {
         for (a, &i) in members.iter().enumerate() {
             for &j in &members[a + 1..] {
                 let (p, q) = (&polygons[i], &polygons[j]);
-                let coplanar = p.normal.dot(q.normal) > 1.0 - 1e-9
+                let facing = p.normal.dot(q.normal);
+                let oriented = if same_facing {
+                    facing > 1.0 - 1e-9
+                } else {
+                    facing < -1.0 + 1e-9
+                };
+                let coplanar = oriented
                     && q.corners
                         .iter()
                         .all(|c| p.normal.dot(*c - p.corners[0]).abs() <= plane_tol);
@@ -470,6 +501,46 @@ pub fn coplanar_overlaps(polygons: &[Polygon]) -> Vec<(usize, usize)> {
     }
     out.sort_unstable();
     out
+}
+
+/// How far [`separate_back_to_back`] moves each face of a back-to-back pair along its normal,
+/// as a fraction of the scene's diagonal: far above the depth buffer's resolution (reversed-Z
+/// `f32`, about `6e-8` of the distance) and the vertices' `f32` positions (about `6e-8` of the
+/// scene's size), far below anything a scene models (1 mm across a room of 10 m is `1e-4`).
+pub const BACK_TO_BACK_OFFSET: f64 = 1e-5;
+
+/// Moves each polygon of a [`back_to_back`] pair by [`BACK_TO_BACK_OFFSET`] of the scene's
+/// diagonal along its own normal, so the two faces of a two-sided sheet stand apart, each in
+/// front on its own side. Returns the pairs found (indices into `polygons`).
+pub fn separate_back_to_back(polygons: &mut [Polygon]) -> Vec<(usize, usize)> {
+    let pairs = back_to_back(polygons);
+    if pairs.is_empty() {
+        return pairs;
+    }
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    for p in polygons.iter() {
+        for c in &p.corners {
+            lo = lo.min(*c);
+            hi = hi.max(*c);
+        }
+    }
+    let offset = BACK_TO_BACK_OFFSET * (hi - lo).length();
+    let mut moved = vec![false; polygons.len()];
+    for &(i, j) in &pairs {
+        for k in [i, j] {
+            if std::mem::replace(&mut moved[k], true) {
+                continue;
+            }
+            let p = &polygons[k];
+            let corners: Vec<DVec3> = p.corners[..p.sides as usize]
+                .iter()
+                .map(|&c| c + offset * p.normal)
+                .collect();
+            polygons[k] = Polygon::new(&corners, p.reflectance, p.emission, p.object);
+        }
+    }
+    pairs
 }
 
 /// Separating-axis test in the plane of `p` (both convex, coplanar): true when the two overlap
@@ -553,6 +624,39 @@ mod tests {
             flipped,               // inside 0 but facing the other way
         ];
         assert_eq!(coplanar_overlaps(&polys), vec![(0, 2), (1, 2)]);
+    }
+
+    #[test]
+    fn back_to_back_faces_are_found_and_moved_apart_each_along_its_normal() {
+        let mut flipped = square(0.2, 0.2, 0.5);
+        flipped.corners.reverse();
+        flipped.normal = -flipped.normal;
+        let mut polys = vec![
+            square(0.0, 0.0, 1.0),
+            square(0.5, 0.5, 1.0), // overlaps 0, facing the same way
+            square(3.0, 3.0, 1.0), // apart
+            flipped.clone(),       // inside 0 and 1, facing the other way
+        ];
+        assert_eq!(back_to_back(&polys), vec![(0, 3), (1, 3)]);
+        assert_eq!(coplanar_overlaps(&polys), vec![(0, 1)]);
+        let before = polys.clone();
+        assert_eq!(separate_back_to_back(&mut polys), vec![(0, 3), (1, 3)]);
+        let (lo, hi) = (DVec3::ZERO, DVec3::new(4.0, 4.0, 0.0));
+        let offset = BACK_TO_BACK_OFFSET * (hi - lo).length();
+        for k in [0, 1, 3] {
+            let (a, b) = (&before[k], &polys[k]);
+            assert_eq!(a.normal, b.normal);
+            assert!((a.area - b.area).abs() < 1e-12);
+            for (c, d) in a.corners.iter().zip(&b.corners) {
+                assert!(
+                    (*d - *c - offset * a.normal).length() < 1e-12,
+                    "{k}: {c} -> {d}"
+                );
+            }
+        }
+        assert_eq!(polys[2].corners, before[2].corners);
+        // Apart, they are no longer back to back.
+        assert!(back_to_back(&polys).is_empty());
     }
 
     #[test]

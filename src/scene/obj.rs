@@ -186,6 +186,35 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
         ));
     }
 
+    // Back-to-back faces (a two-sided sheet written as two faces) would tie in the hemicube's
+    // depth test, each one's back face as near as the other's front: moved apart, after the
+    // overlaps above are found in the faces as written. One warning a pair of faces.
+    let mut sheets: Vec<(usize, usize)> = super::separate_back_to_back(&mut polygons)
+        .into_iter()
+        .map(|(i, j)| (polygon_lines[i], polygon_lines[j]))
+        .filter(|(a, b)| a != b)
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    sheets.sort_unstable();
+    sheets.dedup();
+    for &(first, second) in sheets.iter().take(MAX_OVERLAP_WARNINGS) {
+        warnings.push(Warning::new(WarningKind::BackToBack, format!(
+            "{}:{second}: face lies back to back with the face at line {first} (a two-sided sheet); each moved {:.0e} of the scene's size along its normal so that the hemicube tells them apart",
+            path.display(),
+            super::BACK_TO_BACK_OFFSET,
+        )));
+    }
+    if sheets.len() > MAX_OVERLAP_WARNINGS {
+        warnings.push(Warning::new(
+            WarningKind::BackToBack,
+            format!(
+                "{}: {} more pairs of back-to-back faces, moved apart",
+                path.display(),
+                sheets.len() - MAX_OVERLAP_WARNINGS
+            ),
+        ));
+    }
+
     if !polygons.iter().any(Polygon::is_emitter) {
         return Err(Error::scene(
             path,
