@@ -900,23 +900,31 @@ impl Hierarchy {
     /// whole, such a node would send the net from one point, and the fresh power of some
     /// leaves would pay the debts of others through the wrong transport. O(subtree).
     fn mixed_signs(&self, p: usize, node: NodeId) -> bool {
-        let depth = self.depth[p];
-        let s = depth - node.level;
-        let n = 1usize << depth;
-        let w = 1usize << s;
-        let base = self.global_index(p, NodeId::ROOT) + level_offset(depth);
-        let (x0, y0) = ((node.x as usize) << s, (node.y as usize) << s);
         let (mut net, mut mag) = ([0.0; 3], 0.0);
-        for y in y0..y0 + w {
-            for i in base + y * n + x0..base + y * n + x0 + w {
-                for (n, d) in net.iter_mut().zip(self.db[i]) {
-                    let q = self.area[i] * d;
-                    *n += q;
-                    mag += q.abs();
-                }
+        for i in self.rows(p, node, self.depth[p]).flatten() {
+            for (n, d) in net.iter_mut().zip(self.db[i]) {
+                let q = self.area[i] * d;
+                *n += q;
+                mag += q.abs();
             }
         }
         net.iter().map(|x: &f64| x.abs()).sum::<f64>() < 0.5 * mag
+    }
+
+    /// The global indices of `node`'s descendants at `level` (at least the node's, at most its
+    /// polygon's depth), one range per row of the level's grid.
+    fn rows(
+        &self,
+        p: usize,
+        node: NodeId,
+        level: u8,
+    ) -> impl Iterator<Item = std::ops::Range<usize>> {
+        let s = level - node.level;
+        let n = 1usize << level;
+        let w = 1usize << s;
+        let base = self.global_index(p, NodeId::ROOT) + level_offset(level);
+        let (x0, y0) = ((node.x as usize) << s, (node.y as usize) << s);
+        (y0..y0 + w).map(move |y| base + y * n + x0..base + y * n + x0 + w)
     }
 
     /// Where in `node` of `p` its unshot power lies: the parameter-space centroid `(u, v)` of
@@ -1005,20 +1013,12 @@ impl Hierarchy {
         let _ = self.global_index(p, node); // checks the level
         let mut removed = [0.0; 3];
         for l in node.level..=depth {
-            let s = l - node.level;
-            let n = 1usize << l;
-            let w = 1usize << s;
-            let (x0, y0) = ((node.x as usize) << s, (node.y as usize) << s);
-            let base = root + level_offset(l);
-            for y in y0..y0 + w {
-                let row = base + y * n;
-                for i in row + x0..row + x0 + w {
-                    if l == depth {
-                        add_assign(&mut removed, scaled(self.area[i], self.db[i]));
-                        add_assign(&mut removed, scaled(-self.area[i], residual));
-                    }
-                    self.db[i] = residual;
+            for i in self.rows(p, node, l).flatten() {
+                if l == depth {
+                    add_assign(&mut removed, scaled(self.area[i], self.db[i]));
+                    add_assign(&mut removed, scaled(-self.area[i], residual));
                 }
+                self.db[i] = residual;
             }
         }
         let mut c = node;

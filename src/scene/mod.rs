@@ -395,15 +395,7 @@ impl Scene {
 
     /// Axis-aligned bounds `(min, max)` of all corners.
     pub fn bounds(&self) -> (DVec3, DVec3) {
-        let mut lo = DVec3::splat(f64::INFINITY);
-        let mut hi = DVec3::splat(f64::NEG_INFINITY);
-        for p in &self.polygons {
-            for c in &p.corners {
-                lo = lo.min(*c);
-                hi = hi.max(*c);
-            }
-        }
-        (lo, hi)
+        bounds_of(&self.polygons)
     }
 
     /// Length of the bounds' diagonal: the scene's size scale.
@@ -443,15 +435,7 @@ pub fn back_to_back(polygons: &[Polygon]) -> Vec<(usize, usize)> {
 /// [`coplanar_overlaps`] (`same_facing`) or [`back_to_back`].
 fn coplanar_pairs(polygons: &[Polygon], same_facing: bool) -> Vec<(usize, usize)> {
     use std::collections::HashMap;
-    let mut lo = DVec3::splat(f64::INFINITY);
-    let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    for p in polygons {
-        for c in &p.corners {
-            lo = lo.min(*c);
-            hi = hi.max(*c);
-        }
-    }
-    let size = (hi - lo).length().max(f64::MIN_POSITIVE);
+    let size = diagonal_of(polygons).max(f64::MIN_POSITIVE);
     // Planes closer than this count as one; a coarse key, then an exact check.
     let plane_tol = 1e-7 * size;
     // The plane's key up to its orientation (back-to-back faces share it): the normal turned
@@ -503,6 +487,23 @@ fn coplanar_pairs(polygons: &[Polygon], same_facing: bool) -> Vec<(usize, usize)
     out
 }
 
+/// The bounds of `polygons`' corners.
+fn bounds_of(polygons: &[Polygon]) -> (DVec3, DVec3) {
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    for c in polygons.iter().flat_map(|p| &p.corners) {
+        lo = lo.min(*c);
+        hi = hi.max(*c);
+    }
+    (lo, hi)
+}
+
+/// The diagonal of the bounds of `polygons`' corners.
+fn diagonal_of(polygons: &[Polygon]) -> f64 {
+    let (lo, hi) = bounds_of(polygons);
+    (hi - lo).length()
+}
+
 /// How far [`separate_back_to_back`] moves each face of a back-to-back pair along its normal,
 /// as a fraction of the scene's diagonal: far above the depth buffer's resolution (reversed-Z
 /// `f32`, about `6e-8` of the distance) and the vertices' `f32` positions (about `6e-8` of the
@@ -517,15 +518,7 @@ pub fn separate_back_to_back(polygons: &mut [Polygon]) -> Vec<(usize, usize)> {
     if pairs.is_empty() {
         return pairs;
     }
-    let mut lo = DVec3::splat(f64::INFINITY);
-    let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    for p in polygons.iter() {
-        for c in &p.corners {
-            lo = lo.min(*c);
-            hi = hi.max(*c);
-        }
-    }
-    let offset = BACK_TO_BACK_OFFSET * (hi - lo).length();
+    let offset = BACK_TO_BACK_OFFSET * diagonal_of(polygons);
     let mut moved = vec![false; polygons.len()];
     for &(i, j) in &pairs {
         for k in [i, j] {

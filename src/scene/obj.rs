@@ -77,6 +77,35 @@ const IGNORED_OBJ: &[&str] = &[
 /// Overlap warnings listed one by one before the rest are counted.
 const MAX_OVERLAP_WARNINGS: usize = 10;
 
+/// One warning per pair of faces among `pairs` (polygon indices; an n-gon's pieces count as
+/// their face, each pair of lines once), `one(first line, second line)`, at most
+/// [`MAX_OVERLAP_WARNINGS`] of them and then `more(count)` for the rest.
+fn pair_warnings(
+    pairs: &[(usize, usize)],
+    polygon_lines: &[usize],
+    kind: WarningKind,
+    one: impl Fn(usize, usize) -> String,
+    more: impl Fn(usize) -> String,
+) -> Vec<Warning> {
+    let mut lines: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|&(i, j)| (polygon_lines[i], polygon_lines[j]))
+        .filter(|(a, b)| a != b)
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    lines.sort_unstable();
+    lines.dedup();
+    let mut out: Vec<Warning> = lines
+        .iter()
+        .take(MAX_OVERLAP_WARNINGS)
+        .map(|&(first, second)| Warning::new(kind, one(first, second)))
+        .collect();
+    if lines.len() > MAX_OVERLAP_WARNINGS {
+        out.push(Warning::new(kind, more(lines.len() - MAX_OVERLAP_WARNINGS)));
+    }
+    out
+}
+
 pub(super) fn load(path: &Path) -> Result<Scene> {
     let text = read_text(path)?;
     let obj = parse_obj(path, &text)?;
@@ -160,60 +189,33 @@ pub(super) fn load(path: &Path) -> Result<Scene> {
     }
 
     // Coplanar overlaps are legal but ambiguous: warn, naming both faces' lines.
-    // Pairs of faces (an n-gon's pieces count as their face), each once.
-    let mut overlaps: Vec<(usize, usize)> = super::coplanar_overlaps(&polygons)
-        .into_iter()
-        .map(|(i, j)| (polygon_lines[i], polygon_lines[j]))
-        .filter(|(a, b)| a != b)
-        .map(|(a, b)| (a.min(b), a.max(b)))
-        .collect();
-    overlaps.sort_unstable();
-    overlaps.dedup();
-    for &(first, second) in overlaps.iter().take(MAX_OVERLAP_WARNINGS) {
-        warnings.push(Warning::new(WarningKind::CoplanarOverlap, format!(
+    let overlaps = super::coplanar_overlaps(&polygons);
+    warnings.extend(pair_warnings(
+        &overlaps,
+        &polygon_lines,
+        WarningKind::CoplanarOverlap,
+        |first, second| format!(
             "{}:{second}: face overlaps the coplanar, same-facing face at line {first}; which one the hemicube sees is the rasteriser's (deterministic) choice",
             path.display(),
-        )));
-    }
-    if overlaps.len() > MAX_OVERLAP_WARNINGS {
-        warnings.push(Warning::new(
-            WarningKind::CoplanarOverlap,
-            format!(
-                "{}: {} more pairs of coplanar overlapping faces",
-                path.display(),
-                overlaps.len() - MAX_OVERLAP_WARNINGS
-            ),
-        ));
-    }
+        ),
+        |more| format!("{}: {more} more pairs of coplanar overlapping faces", path.display()),
+    ));
 
     // Back-to-back faces (a two-sided sheet written as two faces) would tie in the hemicube's
     // depth test, each one's back face as near as the other's front: moved apart, after the
-    // overlaps above are found in the faces as written. One warning a pair of faces.
-    let mut sheets: Vec<(usize, usize)> = super::separate_back_to_back(&mut polygons)
-        .into_iter()
-        .map(|(i, j)| (polygon_lines[i], polygon_lines[j]))
-        .filter(|(a, b)| a != b)
-        .map(|(a, b)| (a.min(b), a.max(b)))
-        .collect();
-    sheets.sort_unstable();
-    sheets.dedup();
-    for &(first, second) in sheets.iter().take(MAX_OVERLAP_WARNINGS) {
-        warnings.push(Warning::new(WarningKind::BackToBack, format!(
+    // overlaps above are found in the faces as written.
+    let sheets = super::separate_back_to_back(&mut polygons);
+    warnings.extend(pair_warnings(
+        &sheets,
+        &polygon_lines,
+        WarningKind::BackToBack,
+        |first, second| format!(
             "{}:{second}: face lies back to back with the face at line {first} (a two-sided sheet); each moved {:.0e} of the scene's size along its normal so that the hemicube tells them apart",
             path.display(),
             super::BACK_TO_BACK_OFFSET,
-        )));
-    }
-    if sheets.len() > MAX_OVERLAP_WARNINGS {
-        warnings.push(Warning::new(
-            WarningKind::BackToBack,
-            format!(
-                "{}: {} more pairs of back-to-back faces, moved apart",
-                path.display(),
-                sheets.len() - MAX_OVERLAP_WARNINGS
-            ),
-        ));
-    }
+        ),
+        |more| format!("{}: {more} more pairs of back-to-back faces, moved apart", path.display()),
+    ));
 
     if !polygons.iter().any(Polygon::is_emitter) {
         return Err(Error::scene(
