@@ -226,13 +226,20 @@ fn auto_does_not_relax_an_open_corridor() {
 /// (the largest such node; 20 % on the path-traced reference's patches of the ceiling there).
 #[test]
 fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
-    // Measured: 4.75 % (the tall block's top row; the two solves' shot orders and links
+    // Measured: 5.26 % (the tall block's face by the floor; the two solves' shot orders and links
     // differ, so their discretisation errors do too); with the shot whole, 14.0 %.
     const TOLERANCE: f64 = 0.06;
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/white/white.obj");
     let loaded = Scene::load(std::path::Path::new(path)).unwrap();
     let mut s = SolveSettings::for_scene(&loaded);
     s.until = Some(1e-3);
+    // Near shooters at one size, not the default two: the descent stops at a node too weak
+    // to split (`min_power_fraction`), and at two sizes that left plain shooting's floor node
+    // at the tall block's foot a level coarser than overshooting's, whose extra power took it
+    // past the threshold. That node's receivers then differed by 7.4 % (plain -8.9 %,
+    // overshooting -2.0 % against the path-traced reference): a difference of shooters, not
+    // of the acceleration this test is about.
+    s.hierarchy.near_fraction = 1.0;
     let scene = miprad::session::mesh(&loaded, &s);
     let gpu = gpu();
     let auto = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();

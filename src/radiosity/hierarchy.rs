@@ -83,7 +83,7 @@ impl HierarchySettings {
     /// How far below `shooter_size` a strong shooter may go: a quarter of it.
     pub const STRONG_SHOOTER_DIVISOR: f64 = 4.0;
     /// Default [`HierarchySettings::near_fraction`].
-    pub const DEFAULT_NEAR_FRACTION: f64 = 1.0;
+    pub const DEFAULT_NEAR_FRACTION: f64 = 2.0;
     /// How far below `shooter_size` a near shooter may go.
     pub const NEAR_SHOOTER_DIVISOR: f64 = 2.0;
 

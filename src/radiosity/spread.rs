@@ -43,8 +43,8 @@ use super::node::NodeId;
 use crate::scene::{bilinear, Polygon, Rgb};
 use glam::DVec3;
 
-/// Levels below the shooter node the parts are taken at (16 parts), or the polygon's leaves.
-pub const PART_LEVELS: u8 = 2;
+/// Levels below the shooter node the parts are taken at (64 parts), or the polygon's leaves.
+pub const PART_LEVELS: u8 = 3;
 
 /// Receivers whose centre lies within this many of the node's diagonals of its centre are
 /// weighted; farther ones have a weight within a few percent of 1.
@@ -354,7 +354,8 @@ fn weighted_channels(parts: &[Part], mean: Rgb) -> [bool; 3] {
     })
 }
 
-/// The 16 parts of a node two levels down (row-major, 4 x 4), with each quarter whose four
+/// The 16 parts of a node two levels down (row-major, 4 x 4; a node two levels above its
+/// polygon's leaves, so its parts are those leaves), with each quarter whose four
 /// parts lie within [`UNIFORM`] of the node's mean of each other taken as one part: the same
 /// weights to that tolerance at a quarter of the cost where the node varies along a line.
 fn merge_uniform_quarters(
