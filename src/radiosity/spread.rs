@@ -446,6 +446,44 @@ mod tests {
         assert!(ShooterParts::of(&h, &scene.polygons[0], 0, NodeId::ROOT).is_some());
     }
 
+    /// A node two levels above its polygon's leaves takes those leaves as its parts, each
+    /// quarter whose four leaves agree taken as one: here three uniform quarters (one of them
+    /// dark) and one half dark, 3 + 4 parts. Close above the node the weight is the exact
+    /// transfer from the 16 leaves (each valued here by its own polygon factor) within 2e-3:
+    /// the merged quarters are valued by the polygon factor, which adds over their leaves, and
+    /// the leaves farther than their diagonal by their quarters' differential areas (measured:
+    /// 7e-5 above the middle; 1.4e-3 above the dark quarter, whose small weight comes all from
+    /// farther leaves). Merging the half-dark quarter as one part would put the receiver above
+    /// it tens of percent off.
+    #[test]
+    fn uniform_quarters_merge_and_keep_the_leaves_transfer() {
+        let (scene, mut h) = emitter();
+        let node = NodeId::new(1, 0, 0);
+        h.mark_shot(0, NodeId::new(2, 0, 1));
+        for y in 0..2 {
+            h.mark_shot(0, NodeId::new(3, 2, y));
+        }
+        let poly = &scene.polygons[0];
+        let parts = ShooterParts::of(&h, poly, 0, node).unwrap();
+        assert_eq!(parts.parts.len(), 7);
+        let down = v(0.0, 0.0, -1.0);
+        for x in [v(0.25, 0.25, 0.05), v(0.1, 0.4, 0.08), v(0.4, 0.1, 0.03)] {
+            let (mut sum, mut total) = (0.0, 0.0);
+            for y in 0..4 {
+                for x_ in 0..4 {
+                    let leaf = NodeId::new(3, x_, y);
+                    let f = point_to_polygon(x, down, &leaf.corners(poly));
+                    sum += h.unshot(0, leaf)[0] * f;
+                    total += f;
+                }
+            }
+            let want = sum / (h.unshot(0, node)[0] * total);
+            let got = parts.weight(x, down).unwrap()[0];
+            println!("at {x}: weight {got:.6} against the leaves' {want:.6}");
+            assert!((got - want).abs() <= 2e-3 * want, "at {x}: {got} vs {want}");
+        }
+    }
+
     /// A receiver close above the lit half takes the exact transfer from the parts: the
     /// weight times the node's mean and its whole factor is the sum over the lit parts'
     /// factors (the `f64` polygon factor, independently summed here). Above the dark half it
