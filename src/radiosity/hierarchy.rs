@@ -82,8 +82,13 @@ impl HierarchySettings {
     pub const DEFAULT_STRONG_FRACTION: f64 = 1.0 / 16.0;
     /// How far below `shooter_size` a strong shooter may go: a quarter of it.
     pub const STRONG_SHOOTER_DIVISOR: f64 = 4.0;
-    /// Default [`HierarchySettings::near_fraction`].
-    pub const DEFAULT_NEAR_FRACTION: f64 = 2.0;
+    /// Default [`HierarchySettings::near_fraction`]: half a size, a node that another
+    /// polygon comes within its own extent of. Cornell box, default stop, against the
+    /// path-traced reference and alternating with the build before the error control
+    /// (`scripts/default_cost.sh`): lit RMS 1.32 % at two sizes in 2.9x that build's time,
+    /// 1.48 % at half a size in 1.6x (0: 1.95 % in 1.2x; docs/results.md, "What the error
+    /// control costs").
+    pub const DEFAULT_NEAR_FRACTION: f64 = 0.5;
     /// How far below `shooter_size` a near shooter may go.
     pub const NEAR_SHOOTER_DIVISOR: f64 = 2.0;
 
