@@ -233,12 +233,12 @@ fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
     let loaded = Scene::load(std::path::Path::new(path)).unwrap();
     let mut s = SolveSettings::for_scene(&loaded);
     s.until = Some(1e-3);
-    // Near shooters at one size, not the default two: the descent stops at a node too weak
-    // to split (`min_power_fraction`), and at two sizes that left plain shooting's floor node
-    // at the tall block's foot a level coarser than overshooting's, whose extra power took it
-    // past the threshold. That node's receivers then differed by 7.4 % (plain -8.9 %,
-    // overshooting -2.0 % against the path-traced reference): a difference of shooters, not
-    // of the acceleration this test is about.
+    // Near shooters pinned at one size (the default is half a size): the descent stops at a
+    // node too weak to split (`min_power_fraction`), and at two sizes that left plain
+    // shooting's floor node at the tall block's foot a level coarser than overshooting's,
+    // whose extra power took it past the threshold. That node's receivers then differed by
+    // 7.4 % (plain -8.9 %, overshooting -2.0 % against the path-traced reference): a
+    // difference of shooters, not of the acceleration this test is about.
     s.hierarchy.near_fraction = 1.0;
     let scene = miprad::session::mesh(&loaded, &s);
     let gpu = gpu();
