@@ -42,9 +42,38 @@ fn solve_checked(
     s: &SolveSettings,
     rho: f64,
 ) -> (f64, usize, miprad::radiosity::report::Report) {
+    let (err, solved, _) = solve_checked_full(scene, s, rho, Limits::EXACT);
+    (err, solved.report.shots, solved.report)
+}
+
+/// What [`solve_checked_full`] allows a shot: the power escaping the box, over what it sent,
+/// and the hierarchy's uptake off `rho * received`, over `max(sent, 1)`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Limits {
+    escape: f64,
+    uptake: f64,
+}
+
+impl Limits {
+    /// Nothing escapes and the uptake is the record's, to round-off.
+    const EXACT: Limits = Limits {
+        escape: 1e-9,
+        uptake: 1e-9,
+    };
+}
+
+/// As [`solve_checked`] within `limits`; returns the largest face error, the whole solve and
+/// the largest values of the two measures `limits` bounds.
+fn solve_checked_full(
+    scene: &Scene,
+    s: &SolveSettings,
+    rho: f64,
+    limits: Limits,
+) -> (f64, miprad::session::Solved, Limits) {
     let gpu = gpu();
     let mut session = Session::new(&gpu, scene, s).unwrap();
     let mut before = session.solver.hierarchy.total_power_exact()[0];
+    let mut worst = Limits::default();
     while !session.solver.done() {
         let Some(r) = session.step().unwrap() else {
             break;
@@ -58,16 +87,23 @@ fn solve_checked(
             r.index
         );
         // Inside a closed box nothing escapes.
+        let escape = r.escaped[0].abs() / sent;
+        worst.escape = worst.escape.max(escape);
         assert!(
-            r.escaped[0].abs() <= 1e-9 * sent,
-            "shot {}: escaped {}",
+            escape <= limits.escape,
+            "shot {}: escaped {} of {sent} (polygon {}, level {}, res {})",
             r.index,
-            r.escaped[0]
+            r.escaped[0],
+            r.polygon,
+            r.level,
+            r.res
         );
         let after = session.solver.hierarchy.total_power_exact()[0];
         let took = after - before;
+        let uptake = (took - rho * r.received[0]).abs() / sent.max(1.0);
+        worst.uptake = worst.uptake.max(uptake);
         assert!(
-            (took - rho * r.received[0]).abs() <= 1e-9 * sent.max(1.0),
+            uptake <= limits.uptake,
             "shot {}: the hierarchy took {took}, the record says rho * {}",
             r.index,
             r.received[0]
@@ -83,7 +119,7 @@ fn solve_checked(
         .iter()
         .map(|o| (o.mean_radiosity[0] / exact - 1.0).abs())
         .fold(0.0, f64::max);
-    (err, solved.report.shots, solved.report)
+    (err, solved, worst)
 }
 
 // rho 0.9 and 0.99 at depths 2 and 4 and LOD biases 0, 0.5 and 1.5, to an error estimate of
@@ -302,4 +338,103 @@ fn overshooting_converges_to_plain_shootings_answer_in_the_corners() {
         worst.2,
         100.0 * worst.0
     );
+}
+
+/// The stiff tests' box with a closed block hanging 2 cm above its floor (0.3 x 0.3 x 0.4),
+/// every face of reflectance `rho` emitting 1: still `B = E / (1 - rho)` on every face, since
+/// every point sees only such faces (a block standing on the floor would hide part of it, whose
+/// emission its one-sided faces' backs absorb).
+fn box_with_block(rho: f64) -> Scene {
+    let room = stiff(rho);
+    let (x0, x1, y0, y1, z0, z1) = (0.4, 0.7, 0.5, 0.8, 0.02, 0.42);
+    let faces = [
+        [[x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], // top, +z
+        [[x0, y0, z0], [x0, y1, z0], [x1, y1, z0], [x1, y0, z0]], // bottom, -z
+        [[x0, y0, z0], [x1, y0, z0], [x1, y0, z1], [x0, y0, z1]], // -y
+        [[x0, y1, z0], [x0, y1, z1], [x1, y1, z1], [x1, y1, z0]], // +y
+        [[x0, y0, z0], [x0, y0, z1], [x0, y1, z1], [x0, y1, z0]], // -x
+        [[x1, y0, z0], [x1, y1, z0], [x1, y1, z1], [x1, y0, z1]], // +x
+    ];
+    let mut polygons = room.polygons.clone();
+    polygons.extend(faces.iter().map(|f| quad(*f, rho, 1.0, 6)));
+    let mut names = room.objects.clone();
+    names.push("block".into());
+    let scene = Scene::from_polygons("box with a block", polygons, names);
+    // The block's faces face out of it (the fixture's own check).
+    let centre = [0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (z0 + z1)];
+    for p in &scene.polygons[6..] {
+        let mid = (p.corners[0] + p.corners[2]) * 0.5;
+        let out = mid - glam::DVec3::from_array(centre);
+        assert!(p.normal.dot(out) > 0.0, "a block face faces in");
+    }
+    scene
+}
+
+// The error control at its defaults inside a closed box with a block (rho 0.5, exact B = 2):
+// the gap under the block makes near shooters (shot below the shooter size; strong shooters
+// off here, so that every such shot is a near one) and the strong shots refine their links.
+// At every shot `sent = received + escaped` to 1e-9 (`solve_checked_full`); every face comes
+// out within TOLERANCE of E / (1 - rho) (measured 0.29 %: the stop's estimate of 0.4 % bounds
+// the unshot power; the rest is the form factors' lack of reciprocity, which moves power
+// between faces but not out of the box); a second solve gives the same radiosity leaf for
+// leaf. Unlike the empty boxes above, power does escape here, and the uptake is the record's
+// only to 1.6e-7: 167 of 768 shots lose some, at most 2.8 % of one shot's and 5.6e-6 of all
+// that was sent, from pixels that read no polygon (one of them on the block's silhouette edge,
+// its centre 1.4 mm inside the face) and from the closure's cap (no receiver takes more than a
+// whole hemisphere). Found by this test and not yet fixed (docs/stability.md, findings); the
+// limits below are those measures with a margin of about 2, so that a change that makes
+// either worse fails here.
+#[test]
+fn near_shooters_and_refined_links_keep_closure_and_repeat_exactly() {
+    const TOLERANCE: f64 = 0.005;
+    const LIMITS: Limits = Limits {
+        escape: 0.05,
+        uptake: 1e-6,
+    };
+    const LEAK: f64 = 2e-5;
+    let rho = 0.5;
+    let scene = box_with_block(rho);
+    let mut s = SolveSettings::for_scene(&scene);
+    s.hierarchy.strong_fraction = 0.0;
+    let (err, first, worst) = solve_checked_full(&scene, &s, rho, LIMITS);
+    let gpu = gpu();
+    let again = miprad::session::solve(&gpu, &scene, &s, |_| {}).unwrap();
+    assert_clean(&gpu);
+    let (h, size) = (&first.hierarchy, s.hierarchy.shooter_size);
+    let history = &first.report.history;
+    let near = history
+        .iter()
+        .filter(|r| h.area(r.polygon, NodeId::ROOT).sqrt() / f64::from(1u32 << r.level) < size)
+        .count();
+    let refined: usize = history.iter().map(|r| r.decode.refined).sum();
+    let leaked = history
+        .iter()
+        .filter(|r| r.escaped[0] > 1e-9 * r.sent[0])
+        .count();
+    let leak: f64 = history.iter().map(|r| r.escaped[0]).sum::<f64>()
+        / history.iter().map(|r| r.sent[0]).sum::<f64>();
+    let shots = first.report.shots;
+    eprintln!(
+        "| box with a block, defaults | {shots} shots, {near} below the shooter size, {refined} \
+         links refined, {leaked} with power escaping (at most {:.1e} of a shot's, \
+         {leak:.1e} of all sent; uptake off by at most {:.1e}) | worst face {err:.3e} |",
+        worst.escape, worst.uptake
+    );
+    assert!(
+        near > 0,
+        "no shot below the shooter size: the near rule did not act"
+    );
+    assert!(refined > 0, "no link refined");
+    assert!(
+        err <= TOLERANCE,
+        "a face {:.2} % off E / (1 - rho)",
+        100.0 * err
+    );
+    assert!(leak <= LEAK, "{leak:.1e} of the sent power escaped");
+    assert_eq!(again.report.shots, shots);
+    for p in 0..scene.polygons.len() {
+        let a: Vec<_> = first.hierarchy.leaves(p).collect();
+        let b: Vec<_> = again.hierarchy.leaves(p).collect();
+        assert!(a == b, "polygon {p}: the second solve differs");
+    }
 }
