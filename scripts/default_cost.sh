@@ -2,7 +2,8 @@
 # What each of the error control's defaults costs: the default solve of a scene, and the same
 # with one default turned back to the paper's method at a time, timed alternately with an older
 # build's default solve on this machine (only the ratios of one run compare), and each solve's
-# lit RMS against the path-traced reference (deterministic: one render a setting).
+# lit RMS against the path-traced reference (the first round's solution, `render --solution
+# --difference`).
 #
 #   bash scripts/default_cost.sh OLD_MIPRAD [NEW_MIPRAD] [CACHE_DIR]
 #
@@ -31,9 +32,9 @@ trap 'rm -rf "$work"' EXIT
 cache=${3:-$work/cache}
 mkdir -p "$cache"
 
-IFS=';' read -r -a flags <<<"${SETTINGS:-; --refine-strong 0; --near-shooter 0; --strong-shooter 0; --near-receiver 0; --no-closure; --centre-shots}"
-names=()
-for k in "${!flags[@]}"; do names+=("s$k"); done
+each_off="; --refine-strong 0; --near-shooter 0; --strong-shooter 0; --near-receiver 0"
+each_off+="; --no-closure; --centre-shots"
+IFS=';' read -r -a flags <<<"${SETTINGS:-$each_off}"
 
 solve() { # label binary report args...
     local label=$1 bin=$2 report=$3
@@ -46,19 +47,20 @@ solve() { # label binary report args...
 
 for i in $(seq 1 "$runs"); do
     [ $((i % 2)) -eq 1 ] && solve old "$old" "$work/old-$i.json"
-    for k in "${!names[@]}"; do
+    for k in "${!flags[@]}"; do
         read -r -a f <<<"${flags[$k]}"
-        solve "${names[$k]}" "$new" "$work/${names[$k]}-$i.json" "${f[@]}"
+        # The first round keeps each solution for its error, rendered from it below.
+        [ "$i" -eq 1 ] && f+=(--save "$work/s$k.mrad")
+        solve "setting '${flags[$k]}'" "$new" "$work/s$k-$i.json" "${f[@]}"
     done
     [ $((i % 2)) -eq 0 ] && solve old "$old" "$work/old-$i.json"
     echo "round $i of $runs done" >&2
 done
 
-for k in "${!names[@]}"; do
-    read -r -a f <<<"${flags[$k]}"
-    if ! "$new" render "$scene" -o "$work/img.png" --difference "$work/diff.png" \
-        --cache "$cache" "${f[@]}" > "$work/${names[$k]}.diff" 2>&1; then
-        echo "error: render ${names[$k]} failed: $(tail -n 1 "$work/${names[$k]}.diff")" >&2
+for k in "${!flags[@]}"; do
+    if ! "$new" render "$scene" --solution "$work/s$k.mrad" -o "$work/img.png" \
+        --difference "$work/diff.png" --cache "$cache" > "$work/s$k.diff" 2>&1; then
+        echo "error: render of setting '${flags[$k]}' failed: $(tail -n 1 "$work/s$k.diff")" >&2
         exit 1
     fi
 done
@@ -78,7 +80,8 @@ for k, f in enumerate(flags):
     n = f"s{k}"
     shots, t = times(n)
     text = open(f"{work}/{n}.diff").read()
-    m = re.search(r"taken out in quadrature: RMS relative difference over lit patches ([0-9.]+) %", text)
+    m = re.search(r"taken out in quadrature: RMS relative difference over lit patches "
+                  r"([0-9.]+) %", text)
     lit = m.group(1) + " %" if m else "-"
     m = re.search(r"channels summed; worst ([0-9.]+) %", text)
     worst = m.group(1) + " %" if m else "-"

@@ -380,9 +380,10 @@ fn box_with_block(rho: f64) -> Scene {
 // leaf. Unlike the empty boxes above, power does escape here, and the uptake is the record's
 // only to 1.6e-7: 167 of 768 shots lose some, at most 2.8 % of one shot's and 5.6e-6 of all
 // that was sent, from pixels along the block's edges that its back faces win (written as
-// "nothing") and from the closure's cap (no receiver takes more than a whole hemisphere). Found by this test and not yet fixed (docs/stability.md, findings); the
-// limits below are those measures with a margin of about 2, so that a change that makes
-// either worse fails here.
+// "nothing") and from the closure's cap (no receiver takes more than a whole hemisphere).
+// Found by this test and not yet fixed (docs/stability.md, findings); the limits below are
+// those measures with a margin of about 2, so that a change that makes either worse fails
+// here.
 #[test]
 fn near_shooters_and_refined_links_keep_closure_and_repeat_exactly() {
     const TOLERANCE: f64 = 0.005;
