@@ -35,8 +35,8 @@
 //! 2.7 % too much on the ceiling's corner above its dim side and 2 % too little on the far
 //! side (the ceiling's bright ring along the walls). The solver then scales every link of
 //! the shot so that it delivers what it did before: the shot's power and its closure stay
-//! exact. Pure
-//! geometry on the `f64` form factor; the solver applies it (docs/method.md, section 1.7).
+//! exact. Pure geometry on the `f64` form factor; the solver applies it (docs/method.md,
+//! section 1.7).
 
 use super::formfactor::{differential_area, point_to_polygon};
 use super::hierarchy::Hierarchy;
